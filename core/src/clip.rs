@@ -1,0 +1,174 @@
+//! Splitting a video into model-sized clips, packing a clip into dense arrays, and blending
+//! overlapping clip outputs back into one sequence.
+
+use crate::formats::{TrackedFrame, MAX_FRAMES};
+use crate::skeleton::Keypoint2;
+
+/// A window of `len` consecutive frames of the video timeline starting at `start`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClipWindow {
+    pub start: usize,
+    pub len: usize,
+}
+
+/// Covers `total` frames with windows of at most `t_max` frames overlapping by `overlap`.
+/// A video no longer than `t_max` is one window of its own length; otherwise every window is
+/// full length and the last one ends at the last frame.
+pub fn plan_clips(total: usize, t_max: usize, overlap: usize) -> Vec<ClipWindow> {
+    assert!(t_max > 0 && overlap < t_max);
+    if total == 0 {
+        return vec![];
+    }
+    if total <= t_max {
+        return vec![ClipWindow { start: 0, len: total }];
+    }
+    let stride = t_max - overlap;
+    let mut out = Vec::new();
+    let mut start = 0;
+    loop {
+        if start + t_max >= total {
+            out.push(ClipWindow { start: total - t_max, len: t_max });
+            break;
+        }
+        out.push(ClipWindow { start, len: t_max });
+        start += stride;
+    }
+    out
+}
+
+/// The weight of frame `t` (absolute) in `w` when overlapping windows are averaged: a linear
+/// ramp over the first and last `overlap` frames, so each seam is a cross-fade and no joint jumps.
+pub fn blend_weight(w: ClipWindow, t: usize, overlap: usize) -> f32 {
+    debug_assert!(t >= w.start && t < w.start + w.len);
+    let i = (t - w.start) as f32;
+    let ramp = (overlap + 1) as f32;
+    let from_start = (i + 1.0) / ramp;
+    let from_end = (w.len as f32 - i) / ramp;
+    from_start.min(from_end).min(1.0)
+}
+
+/// The frames of a tracks file laid on a dense timeline: `timeline[t]` is the index into
+/// `frames` of video frame `first + t`, or `None` where the file has no entry for that frame.
+#[derive(Debug, Clone)]
+pub struct Timeline {
+    pub first: u64,
+    pub slots: Vec<Option<usize>>,
+}
+
+impl Timeline {
+    /// Frames must be in increasing order (the tracks reader guarantees it).
+    pub fn new(frames: &[TrackedFrame]) -> Result<Self, String> {
+        let (Some(first), Some(last)) = (frames.first(), frames.last()) else {
+            return Ok(Timeline { first: 0, slots: vec![] });
+        };
+        let span = last.frame - first.frame + 1;
+        if span > MAX_FRAMES as u64 {
+            return Err(format!(
+                "frames {} to {} span {span} frames, more than the {MAX_FRAMES} this tool accepts",
+                first.frame, last.frame
+            ));
+        }
+        let mut slots = vec![None; span as usize];
+        for (i, f) in frames.iter().enumerate() {
+            slots[(f.frame - first.frame) as usize] = Some(i);
+        }
+        Ok(Timeline { first: first.frame, slots })
+    }
+}
+
+/// One clip packed as the model's input arrays (batch of one).
+#[derive(Debug, Clone)]
+pub struct DenseClip {
+    pub t: usize,
+    pub n: usize,
+    pub k: usize,
+    /// The person id in each slot.
+    pub ids: Vec<i64>,
+    /// `[T, N, K, 2]` pixels, row-major; 0 where a person is absent.
+    pub keypoints: Vec<f32>,
+    /// `[T, N, K]`; 0 where a person is absent.
+    pub confidence: Vec<f32>,
+}
+
+impl DenseClip {
+    /// Packs `window` of `timeline`. Slots are the ids with at least one keypoint at or above
+    /// `threshold` in the window, in increasing id order.
+    pub fn pack(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32) -> Self {
+        let entries = || (window.start..window.start + window.len).filter_map(|t| timeline.slots[t].map(|i| (t, &frames[i])));
+        let mut ids: Vec<i64> = entries()
+            .flat_map(|(_, f)| f.people.iter())
+            .filter(|p| p.keypoints.iter().any(|kp| kp.score >= threshold))
+            .map(|p| p.id)
+            .collect();
+        ids.sort_unstable();
+        ids.dedup();
+        let (t_len, n) = (window.len, ids.len());
+        let mut keypoints = vec![0f32; t_len * n * k * 2];
+        let mut confidence = vec![0f32; t_len * n * k];
+        for (t, f) in entries() {
+            let tt = t - window.start;
+            for p in &f.people {
+                let Ok(slot) = ids.binary_search(&p.id) else { continue };
+                for (j, kp) in p.keypoints.iter().enumerate().take(k) {
+                    let base = (tt * n + slot) * k + j;
+                    keypoints[2 * base] = kp.x;
+                    keypoints[2 * base + 1] = kp.y;
+                    confidence[base] = kp.score;
+                }
+            }
+        }
+        DenseClip { t: t_len, n, k, ids, keypoints, confidence }
+    }
+}
+
+/// True when `keypoints` has at least one keypoint at or above `threshold`.
+pub fn has_valid_keypoint(keypoints: &[Keypoint2], threshold: f32) -> bool {
+    keypoints.iter().any(|k| k.score >= threshold)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formats::TrackedPerson;
+
+    #[test]
+    fn clips_cover_every_frame_and_respect_t_max() {
+        for total in [1, 26, 27, 28, 53, 54, 100, 1000] {
+            let w = plan_clips(total, 27, 9);
+            let mut covered = vec![false; total];
+            for c in &w {
+                assert!(c.len <= 27 && c.start + c.len <= total);
+                covered[c.start..c.start + c.len].iter_mut().for_each(|x| *x = true);
+            }
+            assert!(covered.iter().all(|&c| c), "total {total}");
+            if total > 27 {
+                assert!(w.iter().all(|c| c.len == 27));
+            }
+        }
+    }
+
+    #[test]
+    fn blend_weights_cross_fade() {
+        let w = ClipWindow { start: 10, len: 27 };
+        assert!(blend_weight(w, 10, 9) < 0.2);
+        assert_eq!(blend_weight(w, 23, 9), 1.0);
+        assert!(blend_weight(w, 36, 9) < 0.2);
+        assert!(blend_weight(w, 36, 9) > 0.0);
+    }
+
+    #[test]
+    fn pack_places_people_by_id_and_skips_invisible_ones() {
+        let kp = |s| vec![Keypoint2 { x: 1.0, y: 2.0, score: s }; 3];
+        let frames = vec![
+            TrackedFrame { frame: 5, people: vec![TrackedPerson { id: 9, keypoints: kp(0.9) }, TrackedPerson { id: 2, keypoints: kp(0.1) }] },
+            TrackedFrame { frame: 7, people: vec![TrackedPerson { id: 4, keypoints: kp(0.8) }] },
+        ];
+        let tl = Timeline::new(&frames).unwrap();
+        assert_eq!(tl.slots, vec![Some(0), None, Some(1)]);
+        let c = DenseClip::pack(&frames, &tl, ClipWindow { start: 0, len: 3 }, 3, 0.3);
+        assert_eq!(c.ids, vec![4, 9]); // id 2 never has a valid keypoint
+        assert_eq!(c.confidence[(0 * 2 + 1) * 3], 0.9); // frame 0, slot of id 9
+        assert_eq!(c.confidence[(0 * 2 + 0) * 3], 0.0); // id 4 absent in frame 0
+        assert_eq!(c.confidence[(2 * 2 + 0) * 3], 0.8);
+    }
+}

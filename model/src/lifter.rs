@@ -1,0 +1,366 @@
+//! The POTR-3D lifter: embedding, L x (SPST, IPST, SJTT), head, decoding to metres.
+//!
+//! Every `forward` is generic over [`Graph`], so the same code runs in candle and is emitted to
+//! ONNX. Shapes in comments: B batch, T frames, N persons, K joints, D width, H heads.
+
+use crate::config::Config;
+use crate::graph::{Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
+use crate::Result;
+use candle_core::Tensor;
+use candle_nn::{Init, VarBuilder};
+
+/// Standard deviation of the truncated-normal-like init of weights and embeddings (ViT's).
+const INIT_STD: f64 = 0.02;
+/// Added to attention scores of keys that belong to an empty person slot.
+const MASKED_SCORE: f32 = -1e9;
+
+fn param(vb: &VarBuilder, shape: &[usize], name: &str, init: Init) -> Result<Param> {
+    let value = vb.get_with_hints(shape, name, init)?;
+    let prefix = vb.prefix();
+    let name = if prefix.is_empty() { name.to_string() } else { format!("{prefix}.{name}") };
+    Ok(Param { name, value })
+}
+
+fn linear(vb: &VarBuilder, inp: usize, out: usize) -> Result<LinearParams> {
+    Ok(LinearParams {
+        weight: param(vb, &[out, inp], "weight", Init::Randn { mean: 0.0, stdev: INIT_STD })?,
+        bias: param(vb, &[out], "bias", Init::Const(0.0))?,
+    })
+}
+
+fn layer_norm(vb: &VarBuilder, dim: usize, eps: f64) -> Result<LayerNormParams> {
+    Ok(LayerNormParams {
+        gamma: param(vb, &[dim], "weight", Init::Const(1.0))?,
+        beta: param(vb, &[dim], "bias", Init::Const(0.0))?,
+        eps,
+    })
+}
+
+/// Two-layer MLP with exact GELU.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    fc1: LinearParams,
+    fc2: LinearParams,
+    dropout: f64,
+}
+
+impl Mlp {
+    pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
+        Ok(Mlp { fc1: linear(&vb.pp("fc1"), cfg.dim, cfg.mlp_hidden())?, fc2: linear(&vb.pp("fc2"), cfg.mlp_hidden(), cfg.dim)?, dropout: cfg.dropout })
+    }
+
+    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T) -> GResult<G::T> {
+        let h = g.linear(x, &self.fc1)?;
+        let h = g.gelu(&h)?;
+        let y = g.linear(&h, &self.fc2)?;
+        g.dropout(&y, self.dropout)
+    }
+}
+
+/// Multi-head self-attention over axis -2.
+#[derive(Debug, Clone)]
+pub struct SelfAttention {
+    q: LinearParams,
+    k: LinearParams,
+    v: LinearParams,
+    out: LinearParams,
+    heads: usize,
+    dim: usize,
+    dropout: f64,
+}
+
+impl SelfAttention {
+    pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.dim;
+        Ok(SelfAttention {
+            q: linear(&vb.pp("q"), d, d)?,
+            k: linear(&vb.pp("k"), d, d)?,
+            v: linear(&vb.pp("v"), d, d)?,
+            out: linear(&vb.pp("out"), d, d)?,
+            heads: cfg.heads,
+            dim: d,
+            dropout: cfg.dropout,
+        })
+    }
+
+    /// x: [..., S, D]; bias broadcastable to [..., H, S, S].
+    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
+        let q = g.linear(x, &self.q)?;
+        let k = g.linear(x, &self.k)?;
+        let v = g.linear(x, &self.v)?;
+        let a = g.attention(&q, &k, &v, bias, self.heads, self.dim)?;
+        let y = g.linear(&a, &self.out)?;
+        g.dropout(&y, self.dropout)
+    }
+}
+
+/// A pre-norm transformer block: x + attn(LN(x)), then x + mlp(LN(x)).
+#[derive(Debug, Clone)]
+pub struct Block {
+    norm1: LayerNormParams,
+    attn: SelfAttention,
+    norm2: LayerNormParams,
+    mlp: Mlp,
+    drop_path: f64,
+}
+
+impl Block {
+    pub fn new(cfg: &Config, vb: VarBuilder, drop_path: f64) -> Result<Self> {
+        Ok(Block {
+            norm1: layer_norm(&vb.pp("norm1"), cfg.dim, cfg.layer_norm_eps)?,
+            attn: SelfAttention::new(cfg, vb.pp("attn"))?,
+            norm2: layer_norm(&vb.pp("norm2"), cfg.dim, cfg.layer_norm_eps)?,
+            mlp: Mlp::new(cfg, vb.pp("mlp"))?,
+            drop_path,
+        })
+    }
+
+    /// x: [B, ..., S, D]
+    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
+        let h = g.layer_norm(x, &self.norm1)?;
+        let h = self.attn.forward(g, &h, bias)?;
+        let h = g.drop_path(&h, self.drop_path)?;
+        let x = g.add(x, &h)?;
+        let h = g.layer_norm(&x, &self.norm2)?;
+        let h = self.mlp.forward(g, &h)?;
+        let h = g.drop_path(&h, self.drop_path)?;
+        g.add(&x, &h)
+    }
+}
+
+/// One layer: SPST (over the K joints of a person in a frame), IPST (over all N*K tokens of a
+/// frame) and SJTT (over the T frames of one joint of one person).
+#[derive(Debug, Clone)]
+pub struct Layer {
+    spst: Block,
+    ipst: Block,
+    sjtt: Block,
+    joints: usize,
+    dim: usize,
+}
+
+impl Layer {
+    /// `drop_path` gives the rates of the three blocks.
+    pub fn new(cfg: &Config, vb: VarBuilder, drop_path: [f64; 3]) -> Result<Self> {
+        Ok(Layer {
+            spst: Block::new(cfg, vb.pp("spst"), drop_path[0])?,
+            ipst: Block::new(cfg, vb.pp("ipst"), drop_path[1])?,
+            sjtt: Block::new(cfg, vb.pp("sjtt"), drop_path[2])?,
+            joints: cfg.joints(),
+            dim: cfg.dim,
+        })
+    }
+
+    /// x: [B, T, N, K, D]; person_bias: [B, T, 1, 1, N*K] (0 or MASKED_SCORE per key).
+    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, person_bias: &G::T) -> GResult<G::T> {
+        let (k, d) = (self.joints, self.dim);
+        // SPST: attention over K, axis -2 of [B, T, N, K, D].
+        let x = self.spst.forward(g, x, None)?;
+        // IPST: [B, T, N, K, D] -> [B, T, N*K, D], attention over N*K.
+        let xi = g.reshape(&x, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(d)])?;
+        let xi = self.ipst.forward(g, &xi, Some(person_bias))?;
+        // [B, T, N*K, D] -> [B, T, N, K, D]
+        let x = g.reshape(&xi, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(k), Dim::Fixed(d)])?;
+        // SJTT: [B, T, N, K, D] -> [B, N, K, T, D], attention over T.
+        let xt = g.transpose(&x, &[0, 2, 3, 1, 4])?;
+        let xt = self.sjtt.forward(g, &xt, None)?;
+        // [B, N, K, T, D] -> [B, T, N, K, D]
+        g.transpose(&xt, &[0, 3, 1, 2, 4])
+    }
+}
+
+/// Inputs of one forward pass.
+#[derive(Debug, Clone)]
+pub struct LifterInputs<T> {
+    /// [B, T, N, K, 2] pixels.
+    pub keypoints: T,
+    /// [B, T, N, K] detector confidence; below the config's threshold the keypoint is masked.
+    pub confidence: T,
+    /// [B, 4] (fx, fy, cx, cy) in pixels.
+    pub intrinsics: T,
+    /// [B, 2] (width, height) in pixels.
+    pub image_size: T,
+}
+
+#[derive(Debug, Clone)]
+pub struct LifterOutputs<T> {
+    /// [B, T, N, K, 3] metric camera coordinates (x right, y down, z forward).
+    pub joints_cam: T,
+    /// [B, T, N, K, 3] the head's output: for the root (screen x, screen y, depth / focal in
+    /// screen units), for the other joints the metric offset from the root.
+    pub raw: T,
+}
+
+/// The whole model.
+#[derive(Debug, Clone)]
+pub struct Lifter {
+    pub cfg: Config,
+    embed: LinearParams,
+    mask_token: Param,
+    spatial_pos: Param,
+    temporal_pos: Param,
+    layers: Vec<Layer>,
+    head_norm: LayerNormParams,
+    head: LinearParams,
+}
+
+impl Lifter {
+    pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
+        cfg.validate()?;
+        let (k, d) = (cfg.joints(), cfg.dim);
+        let blocks = 3 * cfg.layers;
+        // Stochastic depth grows linearly over the blocks, from 0 to cfg.drop_path.
+        let rate = |i: usize| if blocks > 1 { cfg.drop_path * i as f64 / (blocks - 1) as f64 } else { 0.0 };
+        let layers = (0..cfg.layers)
+            .map(|l| Layer::new(cfg, vb.pp(format!("layers.{l}")), [rate(3 * l), rate(3 * l + 1), rate(3 * l + 2)]))
+            .collect::<Result<Vec<_>>>()?;
+        let randn = Init::Randn { mean: 0.0, stdev: INIT_STD };
+        Ok(Lifter {
+            cfg: cfg.clone(),
+            embed: linear(&vb.pp("embed"), 2, d)?,
+            mask_token: param(&vb, &[d], "mask_token", randn)?,
+            spatial_pos: param(&vb, &[k, d], "spatial_pos", randn)?,
+            temporal_pos: param(&vb, &[cfg.t_max, d], "temporal_pos", randn)?,
+            layers,
+            head_norm: layer_norm(&vb.pp("head_norm"), d, cfg.layer_norm_eps)?,
+            head: linear(&vb.pp("head"), d, 3)?,
+        })
+    }
+
+    /// Every parameter, in a fixed order.
+    pub fn params(&self) -> Vec<&Param> {
+        let mut out = vec![&self.embed.weight, &self.embed.bias, &self.mask_token, &self.spatial_pos, &self.temporal_pos];
+        fn lin<'a>(o: &mut Vec<&'a Param>, l: &'a LinearParams) {
+            o.extend([&l.weight, &l.bias]);
+        }
+        fn ln<'a>(o: &mut Vec<&'a Param>, l: &'a LayerNormParams) {
+            o.extend([&l.gamma, &l.beta]);
+        }
+        for layer in &self.layers {
+            for b in [&layer.spst, &layer.ipst, &layer.sjtt] {
+                ln(&mut out, &b.norm1);
+                for l in [&b.attn.q, &b.attn.k, &b.attn.v, &b.attn.out, &b.mlp.fc1, &b.mlp.fc2] {
+                    lin(&mut out, l);
+                }
+                ln(&mut out, &b.norm2);
+            }
+        }
+        ln(&mut out, &self.head_norm);
+        lin(&mut out, &self.head);
+        out
+    }
+
+    pub fn param_count(&self) -> usize {
+        self.params().iter().map(|p| p.value.elem_count()).sum()
+    }
+
+    /// The parameters by name, for saving as safetensors.
+    pub fn tensors(&self) -> std::collections::HashMap<String, Tensor> {
+        self.params().into_iter().map(|p| (p.name.clone(), p.value.clone())).collect()
+    }
+
+    pub fn forward<G: Graph>(&self, g: &mut G, inp: &LifterInputs<G::T>) -> GResult<LifterOutputs<G::T>> {
+        let (k, d) = (self.cfg.joints(), self.cfg.dim);
+        let keep = Dim::Keep;
+        let one = Dim::Fixed(1);
+
+        // Per-batch camera scalars, each [B, 1, 1, 1, 1] so they broadcast over [B, T, N, K, 1].
+        let per_item = |g: &mut G, x: &G::T, i: usize| -> GResult<G::T> {
+            let c = g.slice(x, 1, i, i + 1)?; // [B, 1]
+            g.reshape(&c, &[keep, one, one, one, one])
+        };
+        let width = per_item(g, &inp.image_size, 0)?;
+        let height = per_item(g, &inp.image_size, 1)?;
+        let (fx, fy) = (per_item(g, &inp.intrinsics, 0)?, per_item(g, &inp.intrinsics, 1)?);
+        let (cx, cy) = (per_item(g, &inp.intrinsics, 2)?, per_item(g, &inp.intrinsics, 3)?);
+        let two = g.scalar(2.0)?;
+        let one_c = g.scalar(1.0)?;
+        let s = g.div(&two, &width)?; // pixels -> screen scale 2 / w
+        let aspect = g.div(&height, &width)?;
+
+        // Screen coordinates: x * s - 1, y * s - h / w. [B, T, N, K, 2]
+        let px = g.slice(&inp.keypoints, 4, 0, 1)?;
+        let py = g.slice(&inp.keypoints, 4, 1, 2)?;
+        let sx = g.mul(&px, &s)?;
+        let sx = g.sub(&sx, &one_c)?;
+        let sy = g.mul(&py, &s)?;
+        let sy = g.sub(&sy, &aspect)?;
+        let screen = g.concat(&[&sx, &sy], 4)?;
+
+        // Tokens [B, T, N, K, D]; masked keypoints become the mask token.
+        let emb = g.linear(&screen, &self.embed)?;
+        let threshold = g.scalar(self.cfg.mask_threshold)?;
+        let valid = g.greater_equal(&inp.confidence, &threshold)?; // [B, T, N, K] bool
+        let valid5 = g.reshape(&valid, &[keep, keep, keep, keep, one])?; // [B, T, N, K, 1]
+        let mask_token = g.param(&self.mask_token)?; // [D]
+        let x = g.select(&valid5, &emb, &mask_token)?;
+        let spatial = g.param(&self.spatial_pos)?; // [K, D]
+        let x = g.add(&x, &spatial)?;
+        let temporal = g.param(&self.temporal_pos)?; // [T_max, D]
+        let temporal = g.slice_rows_like(&temporal, &inp.keypoints, 1)?; // [T, D]
+        let temporal = g.reshape(&temporal, &[Dim::Infer, one, one, Dim::Fixed(d)])?; // [T, 1, 1, D]
+        let x = g.add(&x, &temporal)?;
+        let mut x = g.dropout(&x, self.cfg.dropout)?;
+
+        // IPST key-padding bias: a person slot with no valid keypoint in a frame is empty there
+        // and no token attends to it. [B, T, N, K] -> [B, T, 1, 1, N*K]
+        let valid_f = g.to_f32(&valid)?;
+        let person = g.reduce_max_last(&valid_f)?; // [B, T, N, 1]
+        let person = g.expand_like(&person, &valid_f)?; // [B, T, N, K]
+        let person = g.sub(&person, &one_c)?; // 0 valid, -1 empty
+        let big = g.scalar(-MASKED_SCORE)?;
+        let bias = g.mul(&person, &big)?;
+        let bias = g.reshape(&bias, &[keep, keep, one, one, Dim::Infer])?;
+
+        for layer in &self.layers {
+            x = layer.forward(g, &x, &bias)?;
+        }
+
+        // Head: [B, T, N, K, D] -> [B, T, N, K, 3]
+        let h = g.layer_norm(&x, &self.head_norm)?;
+        let raw = g.linear(&h, &self.head)?;
+
+        // Decode the root (joint 0): pixels from screen, depth from depth / focal_screen.
+        let root = g.slice(&raw, 3, 0, 1)?; // [B, T, N, 1, 3]
+        let (a, b, c) = (g.slice(&root, 4, 0, 1)?, g.slice(&root, 4, 1, 2)?, g.slice(&root, 4, 2, 3)?);
+        let u = g.add(&a, &one_c)?;
+        let u = g.div(&u, &s)?;
+        let v = g.add(&b, &aspect)?;
+        let v = g.div(&v, &s)?;
+        let f_screen = g.mul(&fx, &s)?;
+        let z = g.mul(&c, &f_screen)?;
+        let du = g.sub(&u, &cx)?;
+        let xm = g.mul(&du, &z)?;
+        let xm = g.div(&xm, &fx)?;
+        let dv = g.sub(&v, &cy)?;
+        let ym = g.mul(&dv, &z)?;
+        let ym = g.div(&ym, &fy)?;
+        let root_cam = g.concat(&[&xm, &ym, &z], 4)?; // [B, T, N, 1, 3]
+        // Other joints: root + metric offset.
+        let offsets = g.slice(&raw, 3, 1, k)?; // [B, T, N, K-1, 3]
+        let others = g.add(&offsets, &root_cam)?;
+        let joints_cam = g.concat(&[&root_cam, &others], 3)?;
+        Ok(LifterOutputs { joints_cam, raw })
+    }
+}
+
+impl LifterInputs<Tensor> {
+    pub fn from_batch(b: &potr3d_core::batch::InputBatch, device: &candle_core::Device) -> Result<Self> {
+        Ok(LifterInputs {
+            keypoints: Tensor::from_slice(&b.keypoints, b.keypoints_shape().as_slice(), device)?,
+            confidence: Tensor::from_slice(&b.confidence, b.confidence_shape().as_slice(), device)?,
+            intrinsics: Tensor::from_slice(&b.intrinsics, (b.b, 4), device)?,
+            image_size: Tensor::from_slice(&b.image_size, (b.b, 2), device)?,
+        })
+    }
+}
+
+impl Lifter {
+    /// Inference in candle on a batch: returns (joints_cam, raw), each [B, T, N, K, 3] flattened.
+    pub fn infer(&self, batch: &potr3d_core::batch::InputBatch, device: &candle_core::Device) -> Result<(Vec<f32>, Vec<f32>)> {
+        let inputs = LifterInputs::from_batch(batch, device)?;
+        let mut g = crate::CandleGraph::inference(device);
+        let out = self.forward(&mut g, &inputs)?;
+        Ok((out.joints_cam.flatten_all()?.to_vec1()?, out.raw.flatten_all()?.to_vec1()?))
+    }
+}
