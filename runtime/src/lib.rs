@@ -1,1 +1,224 @@
+//! Portable CPU inference of potr3d `.onnx` files with tract. No candle anywhere below this
+//! crate: it reads only the ONNX file, whose metadata says everything needed.
+//!
+//! The API is three calls: [`Model::load`], [`Model::info`] (describe) and [`Model::lift`]
+//! (tracked 2D keypoints in, metric 3D poses out); [`Model::run`] runs one raw batch.
 
+mod lift;
+
+pub use lift::LiftOptions;
+
+use potr3d_core::batch::InputBatch;
+use prost::Message;
+use sha2::{Digest, Sha256};
+use std::path::{Component, Path};
+use tract_onnx::pb;
+use tract_onnx::prelude::*;
+
+/// The format version this runtime reads (metadata key `potr3d.format_version`).
+pub const FORMAT_VERSION: &str = "1";
+
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error("{path}: {problem}")]
+    Model { path: String, problem: String },
+    #[error("{0}")]
+    Input(String),
+    #[error("inference failed: {0}")]
+    Inference(String),
+}
+
+type Result<T> = std::result::Result<T, RuntimeError>;
+
+/// What a model file says about itself.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ModelInfo {
+    pub name: String,
+    pub format_version: String,
+    pub joint_set: String,
+    pub joints: Vec<String>,
+    pub parents: Vec<i32>,
+    pub mask_threshold: f32,
+    pub t_max: usize,
+    pub n_max: usize,
+    pub parameters: u64,
+    /// The exporter's config, as stored.
+    pub config: serde_json::Value,
+    pub opset: i64,
+    pub sha256: String,
+    pub file_bytes: u64,
+}
+
+/// A loaded model: an optimized tract plan with symbolic B, T, N.
+pub struct Model {
+    info: ModelInfo,
+    plan: std::sync::Arc<TypedRunnableModel>,
+    path: String,
+}
+
+/// The ops (default domain) that potr3d's exporter emits; a file with any other op was not
+/// made by it and is refused, naming the op.
+const KNOWN_OPS: &[&str] = &[
+    "Add", "Sub", "Mul", "Div", "MatMul", "Reshape", "Transpose", "Slice", "Shape", "Concat", "Expand", "Softmax",
+    "ReduceMax", "GreaterOrEqual", "Cast", "Where", "LayerNormalization", "Erf", "Identity",
+];
+
+fn meta<'a>(props: &'a [pb::StringStringEntryProto], key: &str) -> Option<&'a str> {
+    props.iter().find(|p| p.key == key).map(|p| p.value.as_str())
+}
+
+impl Model {
+    /// Loads and optimizes a potr3d ONNX model, refusing files that are truncated, corrupted, not
+    /// potr3d models, use ops or opsets the exporter does not emit, or point their external data
+    /// outside the model's folder.
+    pub fn load(path: &Path) -> Result<Model> {
+        let name = path.display().to_string();
+        let bad = |problem: String| RuntimeError::Model { path: name.clone(), problem };
+        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        if bytes.is_empty() {
+            return Err(bad("the file is empty".into()));
+        }
+        let proto = pb::ModelProto::decode(bytes.as_slice()).map_err(|e| bad(format!("not a valid ONNX file (truncated or corrupted?): {e}")))?;
+        let info = Self::describe_proto(&proto, &bytes).map_err(&bad)?;
+        let graph = proto.graph.as_ref().ok_or_else(|| bad("the file has no graph".into()))?;
+        for init in &graph.initializer {
+            for e in &init.external_data {
+                if e.key == "location" && !is_inside_folder(&e.value) {
+                    return Err(bad(format!("initializer {} points its external data at {:?}, outside the model's folder", init.name, e.value)));
+                }
+            }
+        }
+        let folder = path.parent().map(|p| p.display().to_string());
+        let onnx = tract_onnx::onnx();
+        let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| bad(format!("cannot translate the graph: {e:#}")))?;
+        if !parsed.unresolved_inputs.is_empty() {
+            return Err(bad(format!("unresolved inputs: {:?}", parsed.unresolved_inputs)));
+        }
+        let plan = parsed
+            .model
+            .into_optimized()
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| bad(format!("cannot optimize the graph: {e:#}")))?;
+        Ok(Model { info, plan, path: name })
+    }
+
+    fn describe_proto(proto: &pb::ModelProto, bytes: &[u8]) -> std::result::Result<ModelInfo, String> {
+        let props = &proto.metadata_props;
+        let get = |k: &str| meta(props, k).ok_or_else(|| format!("metadata key {k} is missing: this is not a potr3d model"));
+        let version = get("potr3d.format_version")?;
+        if version != FORMAT_VERSION {
+            return Err(format!("model format version {version}; this runtime reads version {FORMAT_VERSION}"));
+        }
+        let opset = proto.opset_import.iter().find(|o| o.domain.is_empty() || o.domain == "ai.onnx").map(|o| o.version).unwrap_or(0);
+        if !(17..=18).contains(&opset) {
+            return Err(format!("opset {opset}; potr3d exports opset 17"));
+        }
+        let graph = proto.graph.as_ref().ok_or("the file has no graph")?;
+        for n in &graph.node {
+            if !n.domain.is_empty() && n.domain != "ai.onnx" {
+                return Err(format!("node {} uses op {}::{} which potr3d does not export", n.name, n.domain, n.op_type));
+            }
+            if !KNOWN_OPS.contains(&n.op_type.as_str()) {
+                return Err(format!("node {} uses op {} which potr3d does not export", n.name, n.op_type));
+            }
+        }
+        let json = |k: &str| -> std::result::Result<serde_json::Value, String> { serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}")) };
+        let number = |k: &str| -> std::result::Result<f64, String> { get(k)?.parse::<f64>().map_err(|e| format!("metadata {k}: {e}")) };
+        let joints: Vec<String> = serde_json::from_value(json("potr3d.joints")?).map_err(|e| format!("metadata potr3d.joints: {e}"))?;
+        let parents: Vec<i32> = serde_json::from_value(json("potr3d.parents")?).map_err(|e| format!("metadata potr3d.parents: {e}"))?;
+        if joints.len() != parents.len() || joints.is_empty() {
+            return Err(format!("metadata lists {} joints but {} parents", joints.len(), parents.len()));
+        }
+        let joint_set = get("potr3d.joint_set")?.to_string();
+        let expected = potr3d_core::JointSet::by_name(&joint_set).ok_or_else(|| format!("unknown joint set {joint_set}"))?;
+        if joints.iter().map(|s| s.as_str()).ne(expected.joints.iter().copied()) || parents != expected.parents {
+            return Err(format!("the joints in the metadata disagree with the {joint_set} joint set"));
+        }
+        let (t_max, n_max) = (number("potr3d.t_max")?, number("potr3d.n_max")?);
+        if !(t_max >= 1.0 && t_max <= 4096.0 && n_max >= 1.0 && n_max <= 64.0) {
+            return Err(format!("metadata t_max {t_max} / n_max {n_max} out of range"));
+        }
+        let mask_threshold = number("potr3d.mask_threshold")? as f32;
+        if !(0.0..=1.0).contains(&mask_threshold) {
+            return Err(format!("metadata mask_threshold {mask_threshold} outside [0, 1]"));
+        }
+        Ok(ModelInfo {
+            name: get("potr3d.name")?.to_string(),
+            format_version: version.to_string(),
+            joint_set,
+            joints,
+            parents,
+            mask_threshold,
+            t_max: t_max as usize,
+            n_max: n_max as usize,
+            parameters: number("potr3d.parameters")? as u64,
+            config: json("potr3d.config")?,
+            opset,
+            sha256: Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect(),
+            file_bytes: bytes.len() as u64,
+        })
+    }
+
+    /// What the model file says about itself (the `describe` of the API).
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Runs one batch; returns (joints_cam, raw), each [B, T, N, K, 3] row-major.
+    pub fn run(&self, batch: &InputBatch) -> Result<(Vec<f32>, Vec<f32>)> {
+        let k = self.info.joints.len();
+        if batch.k != k {
+            return Err(RuntimeError::Input(format!("the batch has {} joints per person, the model {k}", batch.k)));
+        }
+        if batch.t == 0 || batch.t > self.info.t_max {
+            return Err(RuntimeError::Input(format!("a clip of {} frames; the model takes 1 to {}", batch.t, self.info.t_max)));
+        }
+        if batch.b == 0 || batch.n == 0 {
+            return Err(RuntimeError::Input("a batch with no items or no persons".into()));
+        }
+        let tensor = |shape: &[usize], data: &[f32]| Tensor::from_shape(shape, data).map_err(|e| RuntimeError::Input(format!("{e}")));
+        let inputs: TVec<TValue> = tvec![
+            tensor(&batch.keypoints_shape(), &batch.keypoints)?.into(),
+            tensor(&batch.confidence_shape(), &batch.confidence)?.into(),
+            tensor(&[batch.b, 4], &batch.intrinsics)?.into(),
+            tensor(&[batch.b, 2], &batch.image_size)?.into(),
+        ];
+        let out = self.plan.run(inputs).map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
+        // tract does not enforce declared output shapes (STACK.md): check them here.
+        let want = [batch.b, batch.t, batch.n, k, 3];
+        let take = |i: usize| -> Result<Vec<f32>> {
+            let t = out.get(i).ok_or_else(|| RuntimeError::Inference(format!("the model returned {} outputs, expected 2", out.len())))?;
+            if t.shape() != want {
+                return Err(RuntimeError::Inference(format!("output {i} has shape {:?}, expected {want:?}", t.shape())));
+            }
+            let v = t.to_plain_array_view::<f32>().map_err(|e| RuntimeError::Inference(format!("{e}")))?;
+            Ok(v.iter().copied().collect())
+        };
+        Ok((take(0)?, take(1)?))
+    }
+}
+
+/// A relative path with no `..`, no root and no prefix: it cannot leave the model's folder.
+fn is_inside_folder(location: &str) -> bool {
+    let p = Path::new(location);
+    !location.is_empty() && p.components().all(|c| matches!(c, Component::Normal(_) | Component::CurDir))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn external_data_paths_must_stay_inside() {
+        assert!(is_inside_folder("weights.bin"));
+        assert!(is_inside_folder("data/weights.bin"));
+        assert!(!is_inside_folder("../secret"));
+        assert!(!is_inside_folder("data/../../secret"));
+        assert!(!is_inside_folder("/etc/passwd"));
+        assert!(!is_inside_folder(""));
+    }
+}

@@ -1,0 +1,91 @@
+//! Helpers shared by the cross-crate tests: the reference runtime (onnxruntime through `ort`),
+//! the reference checker (the `onnx` Python package) and scratch folders.
+//!
+//! Both references come from the PyPI wheels that `scripts/test.sh` installs into `.venv`; it
+//! exports `ORT_DYLIB_PATH` and `POTR3D_PYTHON`. A test that needs them fails (it does not skip)
+//! when they are missing, so a green run always means the references ran.
+#![allow(dead_code)]
+
+use potr3d_core::batch::InputBatch;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("potr3d-tests-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn ort_env() -> &'static ort::environment::Environment {
+    static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
+    ENV.get_or_init(|| {
+        let lib = std::env::var("ORT_DYLIB_PATH").expect(
+            "ORT_DYLIB_PATH is not set: run the tests through scripts/test.sh, which installs the onnxruntime wheel and points this at its library",
+        );
+        ort::init_from(&lib).unwrap_or_else(|e| panic!("cannot load onnxruntime from {lib}: {e}")).build().expect("onnxruntime environment")
+    })
+}
+
+/// An onnxruntime session with `threads` intra-op threads.
+pub struct OrtModel {
+    session: ort::session::Session,
+}
+
+impl OrtModel {
+    pub fn load(path: &Path, threads: usize) -> Self {
+        let session = ort::session::Session::builder(ort_env())
+            .unwrap()
+            .with_intra_threads(threads)
+            .unwrap()
+            .commit_from_file(path)
+            .unwrap_or_else(|e| panic!("onnxruntime refused {}: {e}", path.display()));
+        OrtModel { session }
+    }
+
+    /// (joints_cam, raw), each [B, T, N, K, 3] row-major.
+    pub fn run(&mut self, b: &InputBatch) -> (Vec<f32>, Vec<f32>) {
+        use ndarray::{ArrayD, IxDyn};
+        use ort::value::TensorRef;
+        let kp = ArrayD::from_shape_vec(IxDyn(&b.keypoints_shape()), b.keypoints.clone()).unwrap();
+        let cf = ArrayD::from_shape_vec(IxDyn(&b.confidence_shape()), b.confidence.clone()).unwrap();
+        let it = ArrayD::from_shape_vec(IxDyn(&[b.b, 4]), b.intrinsics.clone()).unwrap();
+        let im = ArrayD::from_shape_vec(IxDyn(&[b.b, 2]), b.image_size.clone()).unwrap();
+        let out = self
+            .session
+            .run(ort::inputs![
+                "keypoints" => TensorRef::from_array_view(&kp).unwrap(),
+                "confidence" => TensorRef::from_array_view(&cf).unwrap(),
+                "intrinsics" => TensorRef::from_array_view(&it).unwrap(),
+                "image_size" => TensorRef::from_array_view(&im).unwrap(),
+            ])
+            .expect("onnxruntime run");
+        let want = [b.b, b.t, b.n, b.k, 3];
+        let take = |name: &str| -> Vec<f32> {
+            let a = out[name].try_extract_array::<f32>().unwrap();
+            assert_eq!(a.shape(), want, "onnxruntime output {name}");
+            a.iter().copied().collect()
+        };
+        (take("joints_cam"), take("raw"))
+    }
+}
+
+/// Runs the `onnx` package's full checker and strict shape inference (scripts/check_onnx.py)
+/// on `paths`. Returns the checker's report; Err when it failed.
+pub fn onnx_check(paths: &[&Path]) -> Result<String, String> {
+    let python = std::env::var("POTR3D_PYTHON").expect(
+        "POTR3D_PYTHON is not set: run the tests through scripts/test.sh, which installs the onnx checker",
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_onnx.py");
+    let out = std::process::Command::new(&python).arg(&script).args(paths).output().unwrap_or_else(|e| panic!("cannot run {python}: {e}"));
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    if out.status.success() {
+        Ok(text)
+    } else {
+        Err(text)
+    }
+}
+
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
