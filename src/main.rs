@@ -26,6 +26,20 @@ enum Command {
         /// The .onnx model.
         model: PathBuf,
     },
+    /// Write a procedural sample (people walking across a fixed camera) as potr3d.tracks2d.v1.
+    Sample {
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 90)]
+        frames: usize,
+        #[arg(long, default_value_t = 2)]
+        people: usize,
+        /// Pixel noise added to every keypoint.
+        #[arg(long, default_value_t = 1.5)]
+        noise: f32,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Write the default model config as JSON.
     Config {
         #[arg(long)]
@@ -77,6 +91,7 @@ fn main() {
         Command::Lift(a) => lift(a),
         Command::Describe { model } => describe(model),
         Command::Config { out } => write_config(out),
+        Command::Sample { out, frames, people, noise, seed } => sample(out, frames, people, noise, seed),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
@@ -144,5 +159,19 @@ fn write_config(out: Option<PathBuf>) -> Result<()> {
         Some(p) => write_atomic(&p, json.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?,
         None => print!("{json}"),
     }
+    Ok(())
+}
+
+fn sample(out: PathBuf, frames: usize, people: usize, noise: f32, seed: u64) -> Result<()> {
+    if frames == 0 || people == 0 || frames > 100_000 || people > 16 {
+        bail!("--frames must be in 1..=100000 and --people in 1..=16");
+    }
+    if !(noise.is_finite() && noise >= 0.0) {
+        bail!("--noise must be a non-negative number of pixels");
+    }
+    let (file, _) = potr3d_core::synthetic::walking_scene(frames, people, noise, seed);
+    let json = serde_json::to_vec(&file)?;
+    write_atomic(&out, &json).with_context(|| format!("{}: cannot write", out.display()))?;
+    println!("wrote {} ({frames} frames, {people} people walking, seed {seed})", out.display());
     Ok(())
 }

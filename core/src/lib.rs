@@ -10,6 +10,7 @@ pub mod clip;
 pub mod formats;
 pub mod rng;
 pub mod skeleton;
+pub mod synthetic;
 
 pub use camera::{ImageSize, Intrinsics};
 pub use skeleton::{JointSet, BODY15};

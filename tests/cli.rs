@@ -1,0 +1,133 @@
+//! The `potr3d` command line end to end: export, describe, lift, and its errors.
+
+mod common;
+
+use potr3d_core::formats::{Poses3dFile, Tracks2dFile, POSES3D_FORMAT};
+use potr3d_core::BODY15;
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn potr3d(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).output().expect("runs potr3d")
+}
+
+fn ok(out: &Output) -> String {
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "potr3d failed: {text}");
+    text
+}
+
+fn fails_with(out: &Output, want: &str) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "expected exit 1, got {:?}: {err}", out.status);
+    assert!(err.contains(want), "expected {want:?} in: {err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+fn p(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn export_then_lift_writes_valid_poses() {
+    let dir = common::scratch("cli");
+    let model = dir.join("m.onnx");
+    ok(&potr3d(&["export", "--init", "random", "--seed", "1", "--out", p(&model)]));
+    let described = ok(&potr3d(&["describe", p(&model)]));
+    assert!(described.contains("\"t_max\": 27") && described.contains("r_wrist"), "{described}");
+
+    // 70 frames (three clips of 27 with the default overlap), two people.
+    let tracks_path = dir.join("tracks.json");
+    ok(&potr3d(&["sample", "--out", p(&tracks_path), "--frames", "70", "--people", "2"]));
+    // Person 2 leaves for frames 30..40 and has only masked keypoints in frames 50..55; frame 60
+    // is missing from the file.
+    let mut tracks: Tracks2dFile = serde_json::from_slice(&std::fs::read(&tracks_path).unwrap()).unwrap();
+    for f in &mut tracks.frames {
+        if (30..40).contains(&f.frame) {
+            f.people.retain(|p| p.id != 2);
+        }
+        if (50..55).contains(&f.frame) {
+            for person in f.people.iter_mut().filter(|p| p.id == 2) {
+                person.keypoints.iter_mut().for_each(|k| k[2] = 0.1);
+            }
+        }
+    }
+    tracks.frames.retain(|f| f.frame != 60);
+    std::fs::write(&tracks_path, serde_json::to_vec(&tracks).unwrap()).unwrap();
+
+    let out_path = dir.join("poses.json");
+    ok(&potr3d(&["lift", p(&tracks_path), "--model", p(&model), "--out", p(&out_path)]));
+    let poses = Poses3dFile::read(&out_path).unwrap();
+    assert_eq!(poses.format, POSES3D_FORMAT);
+    assert_eq!(poses.joints, BODY15.joints);
+    assert_eq!(poses.parents, BODY15.parents);
+    assert_eq!(poses.units, "m");
+    assert_eq!(poses.frames.len(), 69);
+    for f in &poses.frames {
+        let ids: Vec<i64> = f.people.iter().map(|p| p.id).collect();
+        let person2_visible = !(30..40).contains(&f.frame) && !(50..55).contains(&f.frame);
+        assert_eq!(ids, if person2_visible { vec![1, 2] } else { vec![1] }, "frame {}", f.frame);
+        for person in &f.people {
+            assert_eq!(person.joints.len(), 15);
+            assert!(person.joints.iter().flatten().all(|v| v.is_finite()));
+        }
+    }
+    assert!(poses.frames.iter().all(|f| f.frame != 60));
+    // The output names the exact model file.
+    use sha2::Digest;
+    let sha: String = sha2::Sha256::digest(std::fs::read(&model).unwrap()).iter().map(|b| format!("{b:02x}")).collect();
+    assert_eq!(poses.model.sha256, sha);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_inputs_give_clear_errors_and_keep_existing_outputs() {
+    let dir = common::scratch("cli-errors");
+    let model = dir.join("m.onnx");
+    ok(&potr3d(&["export", "--init", "random", "--seed", "2", "--out", p(&model)]));
+    let out_path = dir.join("poses.json");
+    std::fs::write(&out_path, b"previous result").unwrap();
+
+    fails_with(&potr3d(&["lift", p(&dir.join("missing.json")), "--model", p(&model), "--out", p(&out_path)]), "missing.json: file: cannot read");
+    let broken = dir.join("broken.json");
+    std::fs::write(&broken, b"{\"format\": \"potr3d.tracks2d.v1\", \"image\": {").unwrap();
+    fails_with(&potr3d(&["lift", p(&broken), "--model", p(&model), "--out", p(&out_path)]), "broken.json: line 1");
+    // Four people at once: more than the default model's N_max of 3.
+    let crowd = dir.join("crowd.json");
+    ok(&potr3d(&["sample", "--out", p(&crowd), "--frames", "10", "--people", "4"]));
+    fails_with(&potr3d(&["lift", p(&crowd), "--model", p(&model), "--out", p(&out_path)]), "hold 4 persons");
+    // A model file that is not a model.
+    fails_with(&potr3d(&["lift", p(&crowd), "--model", p(&broken), "--out", p(&out_path)]), "not a valid ONNX file");
+    let truncated = dir.join("truncated.onnx");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
+    fails_with(&potr3d(&["describe", p(&truncated)]), "truncated.onnx");
+    // Nothing above touched the existing output.
+    assert_eq!(std::fs::read(&out_path).unwrap(), b"previous result");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_clip_inside_a_long_input_matches_the_short_input() {
+    // Frames that only one clip covers give exactly the result of lifting that clip alone.
+    let dir = common::scratch("cli-clips");
+    let model = dir.join("m.onnx");
+    ok(&potr3d(&["export", "--init", "random", "--seed", "3", "--out", p(&model)]));
+    let long = dir.join("long.json");
+    ok(&potr3d(&["sample", "--out", p(&long), "--frames", "60", "--people", "2"]));
+    let mut tracks: Tracks2dFile = serde_json::from_slice(&std::fs::read(&long).unwrap()).unwrap();
+    tracks.frames.truncate(27);
+    let short = dir.join("short.json");
+    std::fs::write(&short, serde_json::to_vec(&tracks).unwrap()).unwrap();
+    let (long_out, short_out) = (dir.join("long.poses.json"), dir.join("short.poses.json"));
+    ok(&potr3d(&["lift", p(&long), "--model", p(&model), "--out", p(&long_out)]));
+    ok(&potr3d(&["lift", p(&short), "--model", p(&model), "--out", p(&short_out)]));
+    let (a, b) = (Poses3dFile::read(&long_out).unwrap(), Poses3dFile::read(&short_out).unwrap());
+    // With T_max 27 and overlap 9, frames 0..18 belong to the first clip alone.
+    for f in 0..18 {
+        assert_eq!(a.frames[f], b.frames[f], "frame {f}");
+    }
+    // Negative control: in the overlap the long input is blended with the next clip.
+    assert_ne!(a.frames[24], b.frames[24]);
+    std::fs::remove_dir_all(&dir).ok();
+}
