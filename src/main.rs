@@ -115,11 +115,15 @@ fn export(a: ExportArgs) -> Result<()> {
     }
     let model = potr3d_export::export_to_file(&lifter, &a.out, &Default::default())?;
     let graph = model.graph.as_ref().expect("exported graph");
+    let cfg = &lifter.cfg;
     println!(
-        "wrote {} ({}: {} parameters, {} nodes, {} initializers, opset {})",
+        "wrote {} ({}: {} parameters, {:.3} GFLOP per clip of T={} N={}, {} nodes, {} initializers, opset {})",
         a.out.display(),
-        lifter.cfg.name,
+        cfg.name,
         lifter.param_count(),
+        cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64 * 1e-9,
+        cfg.t_max,
+        cfg.n_max,
         graph.node.len(),
         graph.initializer.len(),
         potr3d_export::OPSET
