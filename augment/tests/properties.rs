@@ -1,0 +1,160 @@
+//! Properties of the augmentation engine, checked on procedural walking motions (so the tests
+//! need no data from ../shared).
+
+use potr3d_augment::scene::{feasible_interval, flip_pose, is_valid};
+use potr3d_augment::{AugmentConfig, Generator, Sequence, Switches, Visibility, K};
+use potr3d_core::camera::{ImageSize, Intrinsics};
+use potr3d_core::synthetic::walker_pose;
+
+/// Walkers in world coordinates (Y up): the synthetic poses are y-down, so turn them half a turn
+/// about x.
+fn motions() -> Vec<Sequence> {
+    (0..4)
+        .map(|i| Sequence {
+            name: format!("walk{i}"),
+            frames: (0..60)
+                .map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 0.8 + 0.2 * i as f32, i as f32).map(|q| [q[0], -q[1], -q[2]]))
+                .collect(),
+        })
+        .collect()
+}
+
+fn generator(cfg: AugmentConfig, seed: u64) -> Generator {
+    Generator::new(cfg, motions(), seed).unwrap()
+}
+
+#[test]
+fn reprojecting_the_targets_gives_the_inputs_wherever_no_noise_was_added() {
+    let cfg = AugmentConfig { jitter_px: 0.0, ..AugmentConfig::default() };
+    let g = generator(cfg, 1);
+    let mut checked = 0;
+    let mut perturbed = 0;
+    for clip in g.clips(0, 40, 2).unwrap() {
+        for t in 0..clip.t {
+            for n in 0..clip.persons {
+                for k in 0..K {
+                    let i = clip.index_of(t, n, k);
+                    let uv = clip.intrinsics.project(clip.joint(t, n, k)).unwrap();
+                    let kp = clip.keypoint(t, n, k);
+                    let d = ((uv[0] - kp[0]).powi(2) + (uv[1] - kp[1]).powi(2)).sqrt();
+                    if clip.perturbed[i] {
+                        perturbed += 1;
+                    } else {
+                        assert!(d < 1e-3, "clip {} t {t} n {n} k {k}: {d} px", clip.index);
+                        checked += 1;
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 1000 && perturbed > 100, "checked {checked}, perturbed {perturbed}");
+}
+
+#[test]
+fn every_clip_is_valid_even_with_extreme_translations() {
+    // Adversarial: PT drawn with a 1 km standard deviation, persons starting close, wide and
+    // narrow lenses, steep tilts.
+    let cfg = AugmentConfig {
+        pt_std: 1000.0,
+        distance: [1.5, 20.0],
+        focal_over_width: [0.3, 3.0],
+        gpr_choices: vec![-0.8, 0.8],
+        gpt_choices: vec![-1.0, 5.0],
+        max_depth: 30.0,
+        ..AugmentConfig::default()
+    };
+    let g = generator(cfg.clone(), 2);
+    let mut moved = 0;
+    for clip in g.clips(0, 200, 2).unwrap() {
+        for t in 0..clip.t {
+            for n in 0..clip.persons {
+                for k in 0..K {
+                    assert!(clip.joint(t, n, k)[2] >= cfg.min_depth - 1e-4, "depth");
+                }
+                let [u, v] = clip.intrinsics.project(clip.joint(t, n, 0)).unwrap();
+                assert!(clip.joint(t, n, 0)[2] <= cfg.max_depth + 1e-3, "too far");
+                assert!((0.0..=clip.image.width).contains(&u) && (0.0..=clip.image.height).contains(&v), "root outside: {u} {v}");
+            }
+        }
+        // Clipping kept the translations within the view, yet PT still moved people.
+        assert!(clip.people.iter().all(|p| p.alpha.abs() < 100.0 && p.beta.abs() < 100.0));
+        moved += clip.people.iter().filter(|p| p.alpha.abs() > 0.5 || p.beta.abs() > 0.5).count();
+    }
+    assert!(moved > 50, "PT moved {moved} persons");
+}
+
+#[test]
+fn the_pt_interval_is_exact() {
+    let image = ImageSize { width: 1280.0, height: 720.0 };
+    let cam = Intrinsics { fx: 900.0, fy: 900.0, cx: 640.0, cy: 360.0 };
+    let person: Vec<[[f32; 3]; K]> = (0..27).map(|f| walker_pose(f as f32 / 30.0, [1.0, 0.2, 4.0], 1.0, 0.0)).collect();
+    assert!(is_valid(&person, &cam, image, [0.5, 30.0]));
+    for dir in [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 1.0, 0.0]] {
+        let (lo, hi) = feasible_interval(&person, dir, &cam, image, [0.5, 30.0]).unwrap();
+        assert!(lo <= 0.0 && 0.0 <= hi);
+        let moved = |a: f32| -> Vec<[[f32; 3]; K]> { person.iter().map(|f| f.map(|q| [q[0] + a * dir[0], q[1] + a * dir[1], q[2] + a * dir[2]])).collect() };
+        for a in [lo, hi] {
+            if a.is_finite() {
+                let eps = 1e-3 * a.abs().max(1.0);
+                assert!(is_valid(&moved(a - eps.copysign(a)), &cam, image, [0.5, 30.0]), "inside the bound {a} along {dir:?}");
+                assert!(!is_valid(&moved(a + eps.copysign(a)), &cam, image, [0.5, 30.0]), "beyond the bound {a} along {dir:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn flipping_twice_is_the_identity_and_once_swaps_sides() {
+    let p = walker_pose(0.3, [0.2, 0.0, 3.0], 1.0, 0.5);
+    assert_eq!(flip_pose(&flip_pose(&p)), p);
+    let f = flip_pose(&p);
+    assert_eq!(f[4], [-p[1][0], p[1][1], p[1][2]]); // new l_hip is the mirrored old r_hip
+    assert_ne!(f, p);
+}
+
+#[test]
+fn same_seed_same_clips_on_any_thread_count() {
+    let a = generator(AugmentConfig::default(), 7).clips(100, 12, 1).unwrap();
+    let b = generator(AugmentConfig::default(), 7).clips(100, 12, 3).unwrap();
+    assert_eq!(a, b);
+    let c = generator(AugmentConfig::default(), 8).clips(100, 12, 2).unwrap();
+    assert_ne!(a, c);
+}
+
+#[test]
+fn empty_slots_are_masked_and_switches_turn_things_off() {
+    let off = Switches {
+        person_translation: false,
+        person_rotation: false,
+        ground_plane_translation: false,
+        ground_plane_rotation: false,
+        occlusion: false,
+        body_size: false,
+        flip: false,
+    };
+    let g = generator(AugmentConfig { switches: off, ..AugmentConfig::default() }, 3);
+    let mut saw_partial = false;
+    for clip in g.clips(0, 30, 2).unwrap() {
+        assert_eq!((clip.gamma, clip.phi), (0.0, 0.0));
+        for p in &clip.people {
+            assert_eq!((p.theta, p.alpha, p.beta, p.size, p.flipped), (0.0, 0.0, 0.0, 1.0, false));
+        }
+        assert!(clip.visibility.iter().all(|&v| v == Visibility::Visible));
+        for t in 0..clip.t {
+            for n in clip.persons..clip.n {
+                saw_partial = true;
+                for k in 0..K {
+                    assert_eq!(clip.confidence[clip.index_of(t, n, k)], 0.0);
+                }
+            }
+        }
+        // Without GPR the floor stays level: the fitted normal points straight up.
+        assert!(clip.plane.n[1] < -0.99, "{:?}", clip.plane.n);
+    }
+    assert!(saw_partial);
+    // With everything on, occlusion happens somewhere.
+    let on = generator(AugmentConfig { persons_min: 3, ..AugmentConfig::default() }, 3).clips(0, 30, 2).unwrap();
+    assert!(on.iter().any(|c| c.visibility.iter().any(|&v| v == Visibility::OccludedByOther)));
+    // And some occluded joints were dropped (confidence 0, so masked).
+    assert!(on.iter().any(|c| (0..c.visibility.len()).any(|i| c.visibility[i] == Visibility::OccludedByOther && c.confidence[i] == 0.0)));
+}
