@@ -19,6 +19,7 @@
 
 pub mod geometry;
 pub mod occlusion;
+pub mod preview;
 pub mod scene;
 
 use potr3d_core::camera::{ImageSize, Intrinsics};

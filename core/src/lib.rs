@@ -6,6 +6,7 @@
 
 pub mod batch;
 pub mod camera;
+pub mod canvas;
 pub mod clip;
 pub mod formats;
 pub mod rng;
