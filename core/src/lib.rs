@@ -8,6 +8,7 @@ pub mod batch;
 pub mod camera;
 pub mod canvas;
 pub mod clip;
+pub mod coco;
 pub mod formats;
 pub mod rng;
 pub mod skeleton;

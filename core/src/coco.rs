@@ -1,0 +1,197 @@
+//! Reading the COCO keypoint results format that 2D pose estimators write (RTMPose, ViTPose,
+//! HRNet, YOLO-pose, ...): a JSON list of
+//! `{"image_id", "category_id", "keypoints": [x, y, score] x 17, "score", "bbox"?}`.
+//!
+//! Rules, documented for users:
+//! - the frame of a detection is its `frame`, `frame_index` or `frame_id` field when present,
+//!   otherwise its `image_id`: an integer, or a string whose last run of digits is the frame
+//!   number (`"video_000123.jpg"` is frame 123);
+//! - only `category_id` 1 (person) is kept, when the field is present; others are skipped;
+//! - a detection whose keypoints are all zero (x, y and score) is skipped: some tools write
+//!   such placeholders;
+//! - frames with no detection are kept as empty frames between the first and last frame seen;
+//! - an optional `track_id` (or `id`) is carried as the identity; `embedding` (a list of numbers)
+//!   as the appearance feature.
+
+use crate::formats::{FormatError, MAX_FRAMES};
+use crate::skeleton::Keypoint2;
+use serde_json::Value;
+use std::path::Path;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CocoDetection {
+    pub keypoints: [Keypoint2; 17],
+    pub score: f32,
+    /// x, y, width, height in pixels.
+    pub bbox: Option<[f32; 4]>,
+    pub track_id: Option<i64>,
+    pub embedding: Option<Vec<f32>>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CocoFrame {
+    pub frame: u64,
+    pub detections: Vec<CocoDetection>,
+}
+
+/// What was skipped while reading, for the user's information.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CocoSkipped {
+    pub other_categories: usize,
+    pub all_zero: usize,
+}
+
+fn err(name: &str, place: impl Into<String>, problem: impl Into<String>) -> FormatError {
+    FormatError { source_name: name.to_string(), place: place.into(), problem: problem.into() }
+}
+
+fn frame_of(v: &Value) -> Option<Result<u64, String>> {
+    for key in ["frame", "frame_index", "frame_id"] {
+        if let Some(f) = v.get(key) {
+            return Some(f.as_u64().ok_or_else(|| format!("{key} must be a non-negative integer, found {f}")));
+        }
+    }
+    let id = v.get("image_id")?;
+    Some(match id {
+        Value::Number(n) => n.as_u64().ok_or_else(|| format!("image_id must be a non-negative integer, found {n}")),
+        Value::String(s) => {
+            let digits: String = s.chars().rev().skip_while(|c| !c.is_ascii_digit()).take_while(|c| c.is_ascii_digit()).collect::<String>().chars().rev().collect();
+            digits.parse::<u64>().map_err(|_| format!("image_id \"{s}\" holds no frame number"))
+        }
+        other => Err(format!("image_id must be a number or a string, found {other}")),
+    })
+}
+
+fn number(v: &Value) -> Option<f32> {
+    v.as_f64().map(|x| x as f32)
+}
+
+/// Reads a COCO keypoint results file.
+pub fn read_coco(path: &Path) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatError> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| err(&name, "file", format!("cannot read: {e}")))?;
+    coco_from_bytes(&bytes, &name)
+}
+
+pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatError> {
+    let text = std::str::from_utf8(bytes).map_err(|e| err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text"))?;
+    if text.trim().is_empty() {
+        return Err(err(name, "file", "the file is empty"));
+    }
+    let root: Value = serde_json::from_str(text).map_err(|e| err(name, format!("line {} column {}", e.line(), e.column()), format!("not JSON: {e}")))?;
+    let list = match &root {
+        Value::Array(a) => a,
+        Value::Object(o) if o.contains_key("annotations") => o["annotations"].as_array().ok_or_else(|| err(name, "annotations", "must be a list"))?,
+        _ => return Err(err(name, "file", "expected a JSON list of COCO keypoint detections")),
+    };
+    let mut skipped = CocoSkipped::default();
+    let mut by_frame: std::collections::BTreeMap<u64, Vec<CocoDetection>> = Default::default();
+    for (i, v) in list.iter().enumerate() {
+        let place = format!("[{i}]");
+        if !v.is_object() {
+            return Err(err(name, place, "each detection must be an object"));
+        }
+        if let Some(c) = v.get("category_id") {
+            if c.as_i64() != Some(1) {
+                skipped.other_categories += 1;
+                continue;
+            }
+        }
+        let frame = frame_of(v).ok_or_else(|| err(name, &place, "no image_id or frame field"))?.map_err(|m| err(name, &place, m))?;
+        let kps = v.get("keypoints").and_then(|k| k.as_array()).ok_or_else(|| err(name, &place, "keypoints must be a list of 51 numbers"))?;
+        if kps.len() != 51 {
+            return Err(err(name, &place, format!("keypoints has {} numbers; COCO-17 needs 51 (x, y, score for each)", kps.len())));
+        }
+        let mut keypoints = [Keypoint2 { x: 0.0, y: 0.0, score: 0.0 }; 17];
+        for (j, k) in keypoints.iter_mut().enumerate() {
+            let get = |o: usize| number(&kps[3 * j + o]).ok_or_else(|| err(name, format!("{place} keypoints[{}]", 3 * j + o), "must be a number"));
+            let (x, y, s) = (get(0)?, get(1)?, get(2)?);
+            if !x.is_finite() || !y.is_finite() {
+                return Err(err(name, format!("{place} keypoint {j}"), format!("coordinates must be finite, found ({x}, {y})")));
+            }
+            if !(0.0..=1.0).contains(&s) {
+                return Err(err(name, format!("{place} keypoint {j}"), format!("score must be in [0, 1], found {s}")));
+            }
+            *k = Keypoint2 { x, y, score: s };
+        }
+        if keypoints.iter().all(|k| k.x == 0.0 && k.y == 0.0 && k.score == 0.0) {
+            skipped.all_zero += 1;
+            continue;
+        }
+        let score = match v.get("score") {
+            Some(s) => number(s).filter(|s| s.is_finite()).ok_or_else(|| err(name, &place, "score must be a number"))?,
+            None => keypoints.iter().map(|k| k.score).sum::<f32>() / 17.0,
+        };
+        let bbox = match v.get("bbox") {
+            None | Some(Value::Null) => None,
+            Some(b) => {
+                let a = b.as_array().filter(|a| a.len() == 4).ok_or_else(|| err(name, &place, "bbox must be [x, y, width, height]"))?;
+                let mut out = [0f32; 4];
+                for (o, x) in out.iter_mut().zip(a) {
+                    *o = number(x).filter(|v| v.is_finite()).ok_or_else(|| err(name, &place, "bbox values must be finite numbers"))?;
+                }
+                if out[2] < 0.0 || out[3] < 0.0 {
+                    return Err(err(name, &place, "bbox width and height must not be negative"));
+                }
+                Some(out)
+            }
+        };
+        let track_id = v.get("track_id").or_else(|| v.get("id")).and_then(|t| t.as_i64());
+        let embedding = match v.get("embedding") {
+            None | Some(Value::Null) => None,
+            Some(e) => Some(
+                e.as_array()
+                    .ok_or_else(|| err(name, &place, "embedding must be a list of numbers"))?
+                    .iter()
+                    .map(|x| number(x).filter(|v| v.is_finite()).ok_or_else(|| err(name, &place, "embedding values must be finite numbers")))
+                    .collect::<Result<Vec<f32>, _>>()?,
+            ),
+        };
+        by_frame.entry(frame).or_default().push(CocoDetection { keypoints, score, bbox, track_id, embedding });
+    }
+    let (Some(&first), Some(&last)) = (by_frame.keys().next(), by_frame.keys().last()) else {
+        return Ok((vec![], skipped));
+    };
+    if last - first + 1 > MAX_FRAMES as u64 {
+        return Err(err(name, "image_id", format!("frames {first} to {last} span more than the {MAX_FRAMES} frames this tool accepts")));
+    }
+    let frames = (first..=last).map(|f| CocoFrame { frame: f, detections: by_frame.remove(&f).unwrap_or_default() }).collect();
+    Ok((frames, skipped))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn det(image_id: &str, cat: i64, kp_value: f32) -> String {
+        // kp_value 0 writes the all-zero placeholder some tools emit.
+        let kps: Vec<String> = (0..17)
+            .map(|j| if kp_value == 0.0 { "0, 0, 0".to_string() } else { format!("{}, {}, 0.9", kp_value + j as f32, kp_value * 2.0) })
+            .collect();
+        format!("{{\"image_id\": {image_id}, \"category_id\": {cat}, \"keypoints\": [{}], \"score\": 0.8}}", kps.join(", "))
+    }
+
+    #[test]
+    fn frames_categories_and_placeholders() {
+        let text = format!("[{}, {}, {}, {}]", det("\"clip_0005.jpg\"", 1, 10.0), det("3", 1, 20.0), det("4", 2, 30.0), det("4", 1, 0.0));
+        let (frames, skipped) = coco_from_bytes(text.as_bytes(), "d.json").unwrap();
+        assert_eq!(frames.iter().map(|f| f.frame).collect::<Vec<_>>(), vec![3, 4, 5]);
+        assert_eq!(frames[0].detections.len(), 1);
+        assert!(frames[1].detections.is_empty()); // frame 4 had only a non-person and a placeholder
+        assert_eq!(skipped, CocoSkipped { other_categories: 1, all_zero: 1 });
+        assert_eq!(frames[2].detections[0].keypoints[2].x, 12.0);
+    }
+
+    #[test]
+    fn bad_files_name_the_place() {
+        for (text, want) in [
+            ("{\"a\": 1}".to_string(), "expected a JSON list"),
+            ("[{\"image_id\": 1, \"keypoints\": [1, 2]}]".to_string(), "[0]: keypoints has 2 numbers"),
+            (det("\"nodigits.jpg\"", 1, 5.0).replace("{", "[{").replacen("}", "}]", 1), "holds no frame number"),
+            (format!("[{}]", det("1", 1, 5.0).replace("0.9", "1.9")), "score must be in [0, 1]"),
+        ] {
+            let e = coco_from_bytes(text.as_bytes(), "bad.json").unwrap_err().to_string();
+            assert!(e.contains(want), "{want:?} not in {e:?}");
+        }
+    }
+}
