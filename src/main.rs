@@ -1,5 +1,8 @@
 //! The `potr3d` command line: a thin layer over the model, exporter and runtime crates.
 
+mod data;
+mod render;
+
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -40,6 +43,11 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// Generate multi-person training clips from motion capture (the data engine).
+    Augment(AugmentArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Write the default model config as JSON.
     Config {
         #[arg(long)]
@@ -70,6 +78,59 @@ struct ExportArgs {
 }
 
 #[derive(Args)]
+struct AugmentArgs {
+    /// Folder of .bvh motion capture (searched recursively), e.g. ../shared/data/train.
+    #[arg(long)]
+    data: PathBuf,
+    /// Augmentation config (JSON); the defaults when omitted.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Number of clips.
+    #[arg(long, default_value_t = 4)]
+    count: usize,
+    /// Index of the first clip in the seed's endless stream.
+    #[arg(long, default_value_t = 0)]
+    start: u64,
+    /// Draw the clips (2D view with occlusions, top view with plane and camera) to a PNG.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+    /// Write the clips as potr3d.augmented.v1 JSON (tracks2d inputs + 3D truth).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Training-step speed of the candle lifter on augmented clips.
+    Train {
+        /// Model config (JSON); the default config when omitted.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Clips per second of the data engine (T and N from the augmentation config).
+    Augment {
+        #[arg(long)]
+        data: PathBuf,
+        #[arg(long, default_value_t = 2000)]
+        count: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+#[derive(Args)]
 struct LiftArgs {
     /// Input keypoints, potr3d.tracks2d.v1 JSON.
     input: PathBuf,
@@ -82,6 +143,9 @@ struct LiftArgs {
     /// Frames shared by consecutive clips of a long input (default T_max / 3).
     #[arg(long)]
     overlap: Option<usize>,
+    /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
+    #[arg(long)]
+    render: Option<PathBuf>,
 }
 
 fn main() {
@@ -91,6 +155,9 @@ fn main() {
         Command::Lift(a) => lift(a),
         Command::Describe { model } => describe(model),
         Command::Config { out } => write_config(out),
+        Command::Augment(a) => augment(a),
+        Command::Bench(BenchCommand::Augment { data, count, seed }) => bench_augment(data, count, seed),
+        Command::Bench(BenchCommand::Train { config, data, batch, steps, seed }) => bench_train(config, data, batch, steps, seed),
         Command::Sample { out, frames, people, noise, seed } => sample(out, frames, people, noise, seed),
     };
     if let Err(e) = result {
@@ -136,7 +203,7 @@ fn lift(a: LiftArgs) -> Result<()> {
     let tracks = Tracks2d::read(&a.input, model.info().mask_threshold)?;
     let bar = ProgressBar::new(0).with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
     bar.set_message("lifting");
-    let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap }, &mut |done, total| {
+    let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap, ..Default::default() }, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
@@ -145,6 +212,10 @@ fn lift(a: LiftArgs) -> Result<()> {
     write_atomic(&a.out, &json).with_context(|| format!("{}: cannot write", a.out.display()))?;
     let people: usize = poses.frames.iter().map(|f| f.people.len()).sum();
     println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), poses.frames.len(), people, poses.model.name);
+    if let Some(r) = &a.render {
+        let n = render::render(&tracks, &poses, r, model.info().mask_threshold)?;
+        println!("rendered {n} frames to {}", r.display());
+    }
     if tracks.camera_defaulted {
         println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
     }
@@ -177,5 +248,120 @@ fn sample(out: PathBuf, frames: usize, people: usize, noise: f32, seed: u64) -> 
     let json = serde_json::to_vec(&file)?;
     write_atomic(&out, &json).with_context(|| format!("{}: cannot write", out.display()))?;
     println!("wrote {} ({frames} frames, {people} people walking, seed {seed})", out.display());
+    Ok(())
+}
+
+fn augment_config(path: &Option<PathBuf>) -> Result<potr3d_augment::AugmentConfig> {
+    Ok(match path {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+            let cfg: potr3d_augment::AugmentConfig = serde_json::from_str(&text).with_context(|| format!("{}: not an augmentation config", p.display()))?;
+            cfg.validate().with_context(|| p.display().to_string())?;
+            cfg
+        }
+        None => potr3d_augment::AugmentConfig::default(),
+    })
+}
+
+fn augment(a: AugmentArgs) -> Result<()> {
+    if a.count == 0 || a.count > 1_000_000 {
+        bail!("--count must be in 1..=1000000");
+    }
+    if a.preview.is_none() && a.out.is_none() {
+        bail!("nothing to do: give --preview PNG and/or --out FILE");
+    }
+    let cfg = augment_config(&a.config)?;
+    let motions = data::load_motions(&a.data, a.threads)?;
+    let frames: usize = motions.iter().map(|m| m.frames.len()).sum();
+    println!("{} motions, {} frames at 30 fps", motions.len(), frames);
+    let gen = potr3d_augment::Generator::new(cfg.clone(), motions, a.seed)?;
+    let clips = gen.clips(a.start, a.count, a.threads)?;
+    if let Some(p) = &a.preview {
+        let shown = &clips[..clips.len().min(6)];
+        let canvas = potr3d_augment::preview::render(shown);
+        write_atomic(p, &canvas.to_png()).with_context(|| format!("{}: cannot write", p.display()))?;
+        println!("wrote {} ({} clips drawn)", p.display(), shown.len());
+    }
+    if let Some(p) = &a.out {
+        let file = potr3d_augment::export::to_file(&clips, &cfg, a.seed);
+        write_atomic(p, &serde_json::to_vec(&file)?).with_context(|| format!("{}: cannot write", p.display()))?;
+        println!("wrote {} ({} clips)", p.display(), clips.len());
+    }
+    Ok(())
+}
+
+fn bench_augment(data: PathBuf, count: usize, seed: u64) -> Result<()> {
+    if count == 0 {
+        bail!("--count must be positive");
+    }
+    let cfg = potr3d_augment::AugmentConfig { persons_min: 3, ..Default::default() };
+    let motions = data::load_motions(&data, 2)?;
+    let gen = potr3d_augment::Generator::new(cfg.clone(), motions, seed)?;
+    gen.clips(0, 50, 1)?; // warm-up
+    let mut times = vec![];
+    for rep in 0..5 {
+        let t0 = std::time::Instant::now();
+        let clips = gen.clips(1000 + rep * count as u64, count, 1)?;
+        times.push(t0.elapsed().as_secs_f64());
+        std::hint::black_box(clips);
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    println!(
+        "data engine, T={} N={} (all slots filled), one thread: {:.0} clips/s (median of 5 runs of {count} clips; min {:.0}, max {:.0})",
+        cfg.frames,
+        cfg.persons_max,
+        count as f64 / median,
+        count as f64 / times[times.len() - 1],
+        count as f64 / times[0]
+    );
+    Ok(())
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64) -> Result<()> {
+    use potr3d_model::train::{train_step, AdamW, TrainBatch, TrainableLifter};
+    if batch == 0 || steps == 0 {
+        bail!("--batch and --steps must be positive");
+    }
+    let dev = candle_core::Device::Cpu;
+    let cfg = match &config {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default(),
+    };
+    let aug = potr3d_augment::AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, ..Default::default() };
+    let gen = potr3d_augment::Generator::new(aug, data::load_motions(&data, 2)?, seed)?;
+    let model = TrainableLifter::new(&Lifter::random(&cfg, seed, &dev)?, &dev)?;
+    let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
+    let mut rng = potr3d_core::rng::Rng::new(seed);
+    let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
+    for s in 0..steps + 1 {
+        let clips = gen.clips((s * batch) as u64, batch, 2)?;
+        let b = TrainBatch::from_clips(&clips, cfg.mask_threshold, &dev)?;
+        let t0 = std::time::Instant::now();
+        let st = train_step(&model, &mut opt, &b, &mut rng, 1e-4, 1.0, 1.0, 1.0)?;
+        let dt = t0.elapsed().as_secs_f64();
+        if s > 0 {
+            fwd.push(st.forward_s);
+            bwd.push(st.backward_s);
+            upd.push(st.update_s);
+            total.push(dt);
+        }
+        eprintln!("step {s}: loss {:.3} ({:.2} s)", st.loss, dt);
+    }
+    let step = median(&mut total);
+    let flops = 3.0 * batch as f64 * cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64;
+    println!("| path | config | batch | forward s | backward s | update s | step s | steps/s | clips/s | GFLOP/s (3 x forward FLOPs) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| naive candle | {} (D={} L={} T={} N={}) | {batch} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
+        cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max,
+        median(&mut fwd), median(&mut bwd), median(&mut upd), step, 1.0 / step, batch as f64 / step, flops / step * 1e-9
+    );
+    println!("(medians of {steps} steps after one warm-up step; RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()));
     Ok(())
 }

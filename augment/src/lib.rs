@@ -352,3 +352,101 @@ impl Generator {
         Ok(out)
     }
 }
+
+/// `potr3d.augmented.v1`: generated clips as `potr3d.tracks2d.v1` inputs with their 3D truth,
+/// so anyone can inspect what the model trains on.
+pub mod export {
+    use super::*;
+    use potr3d_core::formats::{Frame2d, Person2d, Tracks2dFile, TRACKS2D_FORMAT};
+    use potr3d_core::skeleton::Layout;
+
+    pub const AUGMENTED_FORMAT: &str = "potr3d.augmented.v1";
+
+    #[derive(Debug, Clone, Serialize, Deserialize)]
+    pub struct AugmentedFile {
+        pub format: String,
+        pub seed: u64,
+        pub config: AugmentConfig,
+        pub clips: Vec<AugmentedClip>,
+    }
+
+    #[derive(Debug, Clone, Serialize, Deserialize)]
+    pub struct AugmentedClip {
+        pub index: u64,
+        /// The 2D input; person `id` is slot + 1.
+        pub tracks: Tracks2dFile,
+        pub truth: Vec<TruthFrame>,
+        pub camera_height: f32,
+        pub gamma: f32,
+        pub phi: f32,
+        pub people: Vec<PersonRecord>,
+    }
+
+    #[derive(Debug, Clone, Serialize, Deserialize)]
+    pub struct TruthFrame {
+        pub frame: u64,
+        pub people: Vec<TruthPerson>,
+    }
+
+    #[derive(Debug, Clone, Serialize, Deserialize)]
+    pub struct TruthPerson {
+        pub id: i64,
+        /// Camera space, metres (x right, y down, z forward).
+        pub joints: Vec<[f32; 3]>,
+        pub visibility: Vec<Visibility>,
+        /// True where noise moved the 2D keypoint.
+        pub perturbed: Vec<bool>,
+    }
+
+    pub fn to_file(clips: &[Clip], cfg: &AugmentConfig, seed: u64) -> AugmentedFile {
+        let clips = clips
+            .iter()
+            .map(|c| {
+                let frames = (0..c.t)
+                    .map(|t| Frame2d {
+                        frame: t as u64,
+                        people: (0..c.persons)
+                            .map(|n| Person2d {
+                                id: n as i64 + 1,
+                                keypoints: (0..K).map(|k| {
+                                    let kp = c.keypoint(t, n, k);
+                                    [kp[0], kp[1], c.confidence[c.index_of(t, n, k)]]
+                                }).collect(),
+                            })
+                            .collect(),
+                    })
+                    .collect();
+                let truth = (0..c.t)
+                    .map(|t| TruthFrame {
+                        frame: t as u64,
+                        people: (0..c.persons)
+                            .map(|n| TruthPerson {
+                                id: n as i64 + 1,
+                                joints: (0..K).map(|k| c.joint(t, n, k)).collect(),
+                                visibility: (0..K).map(|k| c.visibility[c.index_of(t, n, k)]).collect(),
+                                perturbed: (0..K).map(|k| c.perturbed[c.index_of(t, n, k)]).collect(),
+                            })
+                            .collect(),
+                    })
+                    .collect();
+                AugmentedClip {
+                    index: c.index,
+                    tracks: Tracks2dFile {
+                        format: TRACKS2D_FORMAT.into(),
+                        image: c.image,
+                        camera: Some(c.intrinsics),
+                        fps: Some(30.0),
+                        layout: Layout::Body15,
+                        frames,
+                    },
+                    truth,
+                    camera_height: c.camera_height,
+                    gamma: c.gamma,
+                    phi: c.phi,
+                    people: c.people.clone(),
+                }
+            })
+            .collect();
+        AugmentedFile { format: AUGMENTED_FORMAT.into(), seed, config: cfg.clone(), clips }
+    }
+}

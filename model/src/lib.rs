@@ -10,6 +10,8 @@ pub mod config;
 pub mod graph;
 pub mod init;
 pub mod lifter;
+pub mod loss;
+pub mod train;
 
 pub use candle_graph::CandleGraph;
 pub use config::Config;

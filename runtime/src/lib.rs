@@ -6,7 +6,7 @@
 
 mod lift;
 
-pub use lift::LiftOptions;
+pub use lift::{LiftOptions, TooManyPersons};
 
 use potr3d_core::batch::InputBatch;
 use prost::Message;

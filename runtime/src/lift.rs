@@ -11,6 +11,19 @@ use std::collections::HashMap;
 pub struct LiftOptions {
     /// Frames shared by consecutive clips; default T_max / 3.
     pub overlap: Option<usize>,
+    /// What to do with a clip that holds more persons than the model's N_max.
+    pub too_many: TooManyPersons,
+}
+
+/// The rule for clips with more persons than the model takes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum TooManyPersons {
+    /// Refuse the input, naming the frames and ids (the default for already-tracked input).
+    #[default]
+    Refuse,
+    /// Keep the N_max persons with the largest sum of keypoint confidences in the clip (ties:
+    /// the smaller id); the others get no output in that clip.
+    KeepMostConfident,
 }
 
 impl Model {
@@ -27,7 +40,26 @@ impl Model {
         // (timeline index, person id) -> (weighted sum of joints, total weight)
         let mut acc: HashMap<(usize, i64), (Vec<f32>, f32)> = HashMap::new();
         for (wi, &w) in windows.iter().enumerate() {
-            let clip = DenseClip::pack(&tracks.frames, &timeline, w, k, thr);
+            let mut clip = DenseClip::pack(&tracks.frames, &timeline, w, k, thr);
+            if clip.n > info.n_max && opts.too_many == TooManyPersons::KeepMostConfident {
+                let mut totals: Vec<(f32, i64)> = clip
+                    .ids
+                    .iter()
+                    .enumerate()
+                    .map(|(slot, &id)| {
+                        let total: f32 = (0..clip.t).map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>()).sum();
+                        (total, id)
+                    })
+                    .collect();
+                totals.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+                let keep: std::collections::HashSet<i64> = totals.iter().take(info.n_max).map(|&(_, id)| id).collect();
+                let kept_frames: Vec<_> = tracks
+                    .frames
+                    .iter()
+                    .map(|f| potr3d_core::formats::TrackedFrame { frame: f.frame, people: f.people.iter().filter(|p| keep.contains(&p.id)).cloned().collect() })
+                    .collect();
+                clip = DenseClip::pack(&kept_frames, &timeline, w, k, thr);
+            }
             if clip.n > info.n_max {
                 let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
                 return Err(RuntimeError::Input(format!(
@@ -46,7 +78,7 @@ impl Model {
                         if !has_valid_keypoint(&p.keypoints, thr) {
                             continue;
                         }
-                        let slot = clip.ids.binary_search(&p.id).expect("a visible person has a slot");
+                        let Ok(slot) = clip.ids.binary_search(&p.id) else { continue }; // not kept in this clip
                         let base = (tt * clip.n + slot) * k * 3;
                         let e = acc.entry((ti, p.id)).or_insert_with(|| (vec![0.0; k * 3], 0.0));
                         for (s, v) in e.0.iter_mut().zip(&joints[base..base + k * 3]) {
@@ -67,9 +99,9 @@ impl Model {
                     .people
                     .iter()
                     .filter(|p| has_valid_keypoint(&p.keypoints, thr))
-                    .map(|p| {
-                        let (sum, wsum) = &acc[&(ti, p.id)];
-                        Person3d { id: p.id, joints: sum.chunks(3).map(|c| [c[0] / wsum, c[1] / wsum, c[2] / wsum]).collect() }
+                    .filter_map(|p| {
+                        let (sum, wsum) = acc.get(&(ti, p.id))?;
+                        Some(Person3d { id: p.id, joints: sum.chunks(3).map(|c| [c[0] / wsum, c[1] / wsum, c[2] / wsum]).collect() })
                     })
                     .collect();
                 Frame3d { frame: f.frame, people }
