@@ -324,7 +324,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64) -> Result<()> {
-    use potr3d_model::train::{train_step, AdamW, TrainBatch, TrainableLifter};
+    use potr3d_model::train::{train_step, AdamW, StepOptions, TrainBatch, TrainableLifter};
     if batch == 0 || steps == 0 {
         bail!("--batch and --steps must be positive");
     }
@@ -343,7 +343,7 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
         let clips = gen.clips((s * batch) as u64, batch, 2)?;
         let b = TrainBatch::from_clips(&clips, cfg.mask_threshold, &dev)?;
         let t0 = std::time::Instant::now();
-        let st = train_step(&model, &mut opt, &b, &mut rng, 1e-4, 1.0, 1.0, 1.0)?;
+        let st = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0 })?;
         let dt = t0.elapsed().as_secs_f64();
         if s > 0 {
             fwd.push(st.forward_s);

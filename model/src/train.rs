@@ -160,13 +160,30 @@ pub struct StepStats {
     pub update_s: f64,
 }
 
-/// One training step: forward (dropout on, masks from `rng`), loss, backward, clip the gradient
-/// norm to `clip` (if > 0), AdamW update.
-pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, rng: &mut Rng, lr: f64, lambda: f64, root_weight: f64, clip: f64) -> Result<StepStats> {
-    let dev = batch.target.device().clone();
+/// The hyper-parameters of one step.
+#[derive(Debug, Clone, Copy)]
+pub struct StepOptions {
+    pub lr: f64,
+    /// Weight of MPJVE.
+    pub lambda: f64,
+    /// Extra weight of the root joint in both terms.
+    pub root_weight: f64,
+    /// Clip the global gradient norm to this (0: no clipping).
+    pub clip: f64,
+}
+
+/// One training step with the reference candle executor (dropout masks from `rng`).
+pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, rng: &mut Rng, o: StepOptions) -> Result<StepStats> {
+    let mut g = CandleGraph::training(batch.target.device(), Rng::new(rng.next_u64()));
+    train_step_with(model, opt, batch, &mut g, o)
+}
+
+/// One training step on any candle-backed executor `g` (the reference one or a fused one):
+/// forward, loss, backward, gradient-norm clipping, AdamW update.
+pub fn train_step_with<G: crate::Graph<T = Tensor>>(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, g: &mut G, o: StepOptions) -> Result<StepStats> {
+    let StepOptions { lr, lambda, root_weight, clip } = o;
     let t0 = std::time::Instant::now();
-    let mut g = CandleGraph::training(&dev, Rng::new(rng.next_u64()));
-    let out = model.lifter.forward(&mut g, &batch.inputs)?;
+    let out = model.lifter.forward(g, &batch.inputs)?;
     let (loss, p, v) = pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight)?;
     let t1 = std::time::Instant::now();
     let grads = loss.backward()?;

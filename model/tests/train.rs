@@ -5,7 +5,7 @@ use candle_core::Device;
 use potr3d_augment::{AugmentConfig, Generator, Sequence};
 use potr3d_core::rng::Rng;
 use potr3d_core::synthetic::walker_pose;
-use potr3d_model::train::{train_step, AdamW, AdamWConfig, TrainBatch, TrainableLifter};
+use potr3d_model::train::{train_step, AdamW, AdamWConfig, StepOptions, TrainBatch, TrainableLifter};
 use potr3d_model::{CandleGraph, Config, Lifter};
 
 fn tiny() -> Config {
@@ -61,10 +61,10 @@ fn a_tiny_model_overfits_one_batch() {
     let mut opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: 3e-3, weight_decay: 0.0, ..Default::default() }).unwrap();
     let b = batch(&cfg, 4);
     let mut rng = Rng::new(5);
-    let first = train_step(&model, &mut opt, &b, &mut rng, 3e-3, 1.0, 1.0, 0.0).unwrap();
+    let first = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0 }).unwrap();
     let mut last = first;
     for _ in 0..300 {
-        last = train_step(&model, &mut opt, &b, &mut rng, 3e-3, 1.0, 1.0, 0.0).unwrap();
+        last = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0 }).unwrap();
     }
     eprintln!("overfit: MPJPE {:.3} m -> {:.3} m", first.mpjpe_m, last.mpjpe_m);
     assert!(last.mpjpe_m < 0.1 * first.mpjpe_m, "{:.3} -> {:.3}", first.mpjpe_m, last.mpjpe_m);
