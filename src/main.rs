@@ -148,7 +148,21 @@ struct LiftArgs {
     render: Option<PathBuf>,
 }
 
+/// Keeps freed tensor buffers in the process instead of unmapping them (glibc only): candle
+/// allocates and frees large buffers at every op, and page faults on fresh mappings dominated the
+/// training step.
+fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    unsafe {
+        // M_TRIM_THRESHOLD = -1, M_MMAP_THRESHOLD = -3 in glibc's malloc.h; 32 MiB is the largest
+        // mmap threshold glibc accepts on 64-bit (larger values are refused).
+        libc::mallopt(-3, 32 << 20);
+        libc::mallopt(-1, i32::MAX);
+    }
+}
+
 fn main() {
+    tune_allocator();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Export(a) => export(a),
