@@ -10,6 +10,7 @@ pub mod canvas;
 pub mod clip;
 pub mod coco;
 pub mod formats;
+pub mod metrics;
 pub mod rng;
 pub mod skeleton;
 pub mod synthetic;
