@@ -450,3 +450,35 @@ pub mod export {
         AugmentedFile { format: AUGMENTED_FORMAT.into(), seed, config: cfg.clone(), clips }
     }
 }
+
+/// The endless stream of clips `start, start + 1, ...`, made `chunk` at a time on `threads`
+/// threads. The clips are the same whatever `threads` and `chunk` are.
+pub struct ClipStream<'a> {
+    generator: &'a Generator,
+    next: u64,
+    threads: usize,
+    chunk: usize,
+    buffer: std::collections::VecDeque<Clip>,
+}
+
+impl Generator {
+    pub fn stream(&self, start: u64, threads: usize, chunk: usize) -> ClipStream<'_> {
+        ClipStream { generator: self, next: start, threads, chunk: chunk.max(1), buffer: Default::default() }
+    }
+}
+
+impl Iterator for ClipStream<'_> {
+    type Item = Result<Clip, AugmentError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.buffer.is_empty() {
+            match self.generator.clips(self.next, self.chunk, self.threads) {
+                Ok(clips) => {
+                    self.next += clips.len() as u64;
+                    self.buffer.extend(clips);
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        self.buffer.pop_front().map(Ok)
+    }
+}

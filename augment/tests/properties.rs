@@ -119,6 +119,10 @@ fn same_seed_same_clips_on_any_thread_count() {
     assert_eq!(a, b);
     let c = generator(AugmentConfig::default(), 8).clips(100, 12, 2).unwrap();
     assert_ne!(a, c);
+    // The endless stream gives the same clips in any chunking.
+    let g = generator(AugmentConfig::default(), 7);
+    let streamed: Vec<_> = g.stream(100, 2, 5).take(12).map(|c| c.unwrap()).collect();
+    assert_eq!(a, streamed);
 }
 
 #[test]

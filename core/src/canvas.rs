@@ -1,5 +1,5 @@
-//! A tiny RGB raster with lines and discs, and a PNG encoder (stored deflate blocks), for
-//! skeleton renders and previews without an image dependency.
+//! A tiny RGB raster with lines and discs, and a PNG encoder, for skeleton renders and previews
+//! without an image library.
 
 #[derive(Debug, Clone)]
 pub struct Canvas {
@@ -88,7 +88,7 @@ impl Canvas {
         }
     }
 
-    /// Encodes as PNG (8-bit RGB, no compression: previews are small and this needs no zlib).
+    /// Encodes as PNG (8-bit RGB, zlib-compressed rows without filtering).
     pub fn to_png(&self) -> Vec<u8> {
         let mut raw = Vec::with_capacity(self.height * (1 + 3 * self.width));
         for row in self.pixels.chunks(self.width) {
@@ -97,16 +97,7 @@ impl Canvas {
                 raw.extend_from_slice(p);
             }
         }
-        let mut zlib = vec![0x78, 0x01];
-        let blocks: Vec<&[u8]> = raw.chunks(65_535).collect();
-        for (i, b) in blocks.iter().enumerate() {
-            zlib.push(if i + 1 == blocks.len() { 1 } else { 0 });
-            let len = b.len() as u16;
-            zlib.extend_from_slice(&len.to_le_bytes());
-            zlib.extend_from_slice(&(!len).to_le_bytes());
-            zlib.extend_from_slice(b);
-        }
-        zlib.extend_from_slice(&adler32(&raw).to_be_bytes());
+        let zlib = miniz_oxide::deflate::compress_to_vec_zlib(&raw, 6);
         let mut png = vec![0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
         let mut ihdr = Vec::with_capacity(13);
         ihdr.extend_from_slice(&(self.width as u32).to_be_bytes());
@@ -139,6 +130,7 @@ fn crc32(data: &[u8]) -> u32 {
     !crc
 }
 
+#[cfg(test)]
 fn adler32(data: &[u8]) -> u32 {
     let (mut a, mut b) = (1u32, 0u32);
     for chunk in data.chunks(5552) {
@@ -171,5 +163,21 @@ mod tests {
         assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 300);
         assert!(png.ends_with(&[0xae, 0x42, 0x60, 0x82])); // the IEND CRC
         assert_eq!(c.pixels[100 * 300 + 150], [255, 0, 0]);
+    }
+}
+
+#[cfg(test)]
+mod zlib_tests {
+    #[test]
+    fn the_zlib_stream_decodes_to_the_rows() {
+        let mut c = super::Canvas::new(40, 30, [1, 2, 3]);
+        c.disc(20.0, 15.0, 5.0, [200, 0, 0]);
+        let png = c.to_png();
+        // IDAT starts after the signature (8) and IHDR (25), then length (4) and type (4).
+        let len = u32::from_be_bytes(png[33..37].try_into().unwrap()) as usize;
+        let rows = miniz_oxide::inflate::decompress_to_vec_zlib(&png[41..41 + len]).unwrap();
+        assert_eq!(rows.len(), 30 * (1 + 40 * 3));
+        assert_eq!(super::adler32(&rows), u32::from_be_bytes(png[41 + len - 4..41 + len].try_into().unwrap()));
+        assert_eq!(&rows[15 * 121 + 1 + 20 * 3..15 * 121 + 1 + 20 * 3 + 3], &[200, 0, 0]);
     }
 }
