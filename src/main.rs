@@ -1,12 +1,13 @@
 //! The `potr3d` command line: a thin layer over the model, exporter and runtime crates.
 
 mod data;
+mod input;
 mod render;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use potr3d_core::formats::{write_atomic, Tracks2d};
+use potr3d_core::formats::write_atomic;
 use potr3d_model::{Config, Lifter};
 use potr3d_runtime::{LiftOptions, Model};
 use std::path::PathBuf;
@@ -42,6 +43,9 @@ enum Command {
         noise: f32,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Write COCO keypoint results without identities instead of tracks2d.
+        #[arg(long)]
+        coco: bool,
     },
     /// Generate multi-person training clips from motion capture (the data engine).
     Augment(AugmentArgs),
@@ -132,17 +136,33 @@ enum BenchCommand {
 
 #[derive(Args)]
 struct LiftArgs {
-    /// Input keypoints, potr3d.tracks2d.v1 JSON.
+    /// Input keypoints: potr3d.tracks2d.v1 JSON, or COCO keypoint results (a JSON list of
+    /// {"image_id", "category_id", "keypoints", "score", "bbox"?}), tracked here when they carry
+    /// no "track_id".
     input: PathBuf,
-    /// The .onnx model.
-    #[arg(long)]
+    /// The .onnx model (default: models/potr3d.onnx).
+    #[arg(long, default_value = "models/potr3d.onnx")]
     model: PathBuf,
+    /// Image size WIDTHxHEIGHT (needed for COCO results, which do not carry it).
+    #[arg(long, value_parser = input::parse_image_size)]
+    image_size: Option<potr3d_core::ImageSize>,
+    /// Focal length in pixels (default: the input's camera, else 1500 px as the paper used for
+    /// in-the-wild video).
+    #[arg(long)]
+    focal: Option<f32>,
+    /// When a clip holds more persons than the model takes: refuse (default for tracks2d input)
+    /// or keep the most confident (default for COCO input).
+    #[arg(long, value_parser = ["refuse", "keep-most-confident"])]
+    too_many: Option<String>,
     /// Output poses, potr3d.poses3d.v1 JSON.
     #[arg(long)]
     out: PathBuf,
     /// Frames shared by consecutive clips of a long input (default T_max / 3).
     #[arg(long)]
     overlap: Option<usize>,
+    /// Also write the tracked 2D input (body15, with the ids used) as potr3d.tracks2d.v1.
+    #[arg(long)]
+    tracks_out: Option<PathBuf>,
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
@@ -172,7 +192,7 @@ fn main() {
         Command::Augment(a) => augment(a),
         Command::Bench(BenchCommand::Augment { data, count, seed }) => bench_augment(data, count, seed),
         Command::Bench(BenchCommand::Train { config, data, batch, steps, seed }) => bench_train(config, data, batch, steps, seed),
-        Command::Sample { out, frames, people, noise, seed } => sample(out, frames, people, noise, seed),
+        Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
@@ -213,11 +233,35 @@ fn export(a: ExportArgs) -> Result<()> {
 }
 
 fn lift(a: LiftArgs) -> Result<()> {
+    if !a.model.exists() {
+        bail!("{}: model not found (no trained model is shipped yet: export one with `potr3d export` and pass --model)", a.model.display());
+    }
+    if let Some(f) = a.focal {
+        if !(f.is_finite() && f > 0.0) {
+            bail!("--focal must be a positive number of pixels, found {f}");
+        }
+    }
     let model = Model::load(&a.model)?;
-    let tracks = Tracks2d::read(&a.input, model.info().mask_threshold)?;
+    let flags = input::CameraFlags { image_size: a.image_size, focal: a.focal };
+    let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold)?;
+    if let Some(p) = &a.tracks_out {
+        let json = serde_json::to_vec(&tracks.to_file())?;
+        write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+    let too_many = match (a.too_many.as_deref(), &kind) {
+        (Some("refuse"), _) | (None, input::InputKind::Tracks2d) => potr3d_runtime::TooManyPersons::Refuse,
+        _ => potr3d_runtime::TooManyPersons::KeepMostConfident,
+    };
+    if let input::InputKind::Coco { detections, tracked, tracks, skipped_categories, skipped_empty } = &kind {
+        println!(
+            "COCO results: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
+            if *tracked { " without ids" } else { " with track ids" },
+            if *tracked { " found by the tracker" } else { "" }
+        );
+    }
     let bar = ProgressBar::new(0).with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
     bar.set_message("lifting");
-    let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap, ..Default::default() }, &mut |done, total| {
+    let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap, too_many }, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
@@ -251,7 +295,7 @@ fn write_config(out: Option<PathBuf>) -> Result<()> {
     Ok(())
 }
 
-fn sample(out: PathBuf, frames: usize, people: usize, noise: f32, seed: u64) -> Result<()> {
+fn sample(out: PathBuf, frames: usize, people: usize, noise: f32, seed: u64, coco: bool) -> Result<()> {
     if frames == 0 || people == 0 || frames > 100_000 || people > 16 {
         bail!("--frames must be in 1..=100000 and --people in 1..=16");
     }
@@ -259,9 +303,13 @@ fn sample(out: PathBuf, frames: usize, people: usize, noise: f32, seed: u64) -> 
         bail!("--noise must be a non-negative number of pixels");
     }
     let (file, _) = potr3d_core::synthetic::walking_scene(frames, people, noise, seed);
-    let json = serde_json::to_vec(&file)?;
+    let json = if coco { serde_json::to_vec(&potr3d_core::synthetic::scene_as_coco(&file, seed))? } else { serde_json::to_vec(&file)? };
     write_atomic(&out, &json).with_context(|| format!("{}: cannot write", out.display()))?;
-    println!("wrote {} ({frames} frames, {people} people walking, seed {seed})", out.display());
+    println!(
+        "wrote {} ({frames} frames, {people} people walking, seed {seed}, {}; image 1280x720, focal 1000 px)",
+        out.display(),
+        if coco { "COCO results without ids" } else { "potr3d.tracks2d.v1" }
+    );
     Ok(())
 }
 

@@ -131,3 +131,81 @@ fn a_clip_inside_a_long_input_matches_the_short_input() {
     assert_ne!(a.frames[24], b.frames[24]);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The walkers' ground-truth 2D pelvis per frame (tracks2d sample of the same seed).
+fn truth_pelvis(dir: &Path, frames: usize) -> Vec<Vec<(i64, [f32; 2])>> {
+    let truth = dir.join("truth.json");
+    ok(&potr3d(&["sample", "--out", p(&truth), "--frames", &frames.to_string(), "--people", "2", "--seed", "4"]));
+    let t: Tracks2dFile = serde_json::from_slice(&std::fs::read(&truth).unwrap()).unwrap();
+    t.frames.iter().map(|f| f.people.iter().map(|q| (q.id, [q.keypoints[0][0], q.keypoints[0][1]])).collect()).collect()
+}
+
+#[test]
+fn coco_results_without_ids_are_tracked_and_lifted() {
+    let dir = common::scratch("cli-coco");
+    let model = dir.join("m.onnx");
+    ok(&potr3d(&["export", "--init", "random", "--seed", "1", "--out", p(&model)]));
+    let coco = dir.join("dets.json");
+    ok(&potr3d(&["sample", "--coco", "--out", p(&coco), "--frames", "90", "--people", "2", "--seed", "4"]));
+    // The two walkers cross in the image: check the scene really is hard for a tracker.
+    let truth = truth_pelvis(&dir, 90);
+    let gap = |f: &Vec<(i64, [f32; 2])>| (f[0].1[0] - f[1].1[0]).abs();
+    assert!(truth.iter().any(|f| gap(f) < 20.0), "the walkers never cross");
+
+    // Missing frames, other categories and all-zero placeholders, as some tools write them.
+    let mut dets: Vec<serde_json::Value> = serde_json::from_slice(&std::fs::read(&coco).unwrap()).unwrap();
+    dets.retain(|d| !(30..33).contains(&d["image_id"].as_u64().unwrap()));
+    let mut extra = dets[0].clone();
+    extra["category_id"] = 3.into();
+    let mut zero = dets[0].clone();
+    zero["keypoints"] = serde_json::Value::Array(vec![0.into(); 51]);
+    dets.push(extra);
+    dets.push(zero);
+    std::fs::write(&coco, serde_json::to_vec(&dets).unwrap()).unwrap();
+
+    let (out, tracks_out) = (dir.join("poses.json"), dir.join("tracks.json"));
+    let text = ok(&potr3d(&[
+        "lift", p(&coco), "--model", p(&model), "--image-size", "1280x720", "--focal", "1000",
+        "--out", p(&out), "--tracks-out", p(&tracks_out), "--render", p(&dir.join("poses.gif")),
+    ]));
+    assert!(text.contains("skipped 1 of other categories and 1 all-zero"), "{text}");
+    let poses = Poses3dFile::read(&out).unwrap();
+    assert_eq!(poses.frames.len(), 90); // frames 30..33 are present, with nobody in them
+    for f in &poses.frames {
+        let n = f.people.len();
+        assert_eq!(n, if (30..33).contains(&f.frame) { 0 } else { 2 }, "frame {}", f.frame);
+    }
+    // The tracker kept each walker's identity through the crossing and the 3-frame gap: every id
+    // stays on the same ground-truth walker.
+    let tracked: Tracks2dFile = serde_json::from_slice(&std::fs::read(&tracks_out).unwrap()).unwrap();
+    let mut owner: std::collections::HashMap<i64, i64> = Default::default();
+    for f in &tracked.frames {
+        for q in &f.people {
+            let pelvis = [q.keypoints[0][0], q.keypoints[0][1]];
+            let nearest = truth[f.frame as usize]
+                .iter()
+                .min_by(|a, b| {
+                    let d = |t: &[f32; 2]| (t[0] - pelvis[0]).powi(2) + (t[1] - pelvis[1]).powi(2);
+                    d(&a.1).total_cmp(&d(&b.1))
+                })
+                .unwrap()
+                .0;
+            assert_eq!(*owner.entry(q.id).or_insert(nearest), nearest, "track {} switched walkers at frame {}", q.id, f.frame);
+        }
+    }
+    assert_eq!(owner.len(), 2);
+    assert!(dir.join("poses.gif").exists());
+
+    // Re-ordering the detections within frames changes nothing.
+    let mut shuffled = dets.clone();
+    shuffled.reverse();
+    let coco2 = dir.join("dets-reversed.json");
+    std::fs::write(&coco2, serde_json::to_vec(&shuffled).unwrap()).unwrap();
+    let out2 = dir.join("poses2.json");
+    ok(&potr3d(&["lift", p(&coco2), "--model", p(&model), "--image-size", "1280x720", "--focal", "1000", "--out", p(&out2)]));
+    assert_eq!(Poses3dFile::read(&out2).unwrap().frames, poses.frames);
+
+    // COCO results without an image size are refused with the fix named.
+    fails_with(&potr3d(&["lift", p(&coco), "--model", p(&model), "--out", p(&out2)]), "give --image-size");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -179,6 +179,25 @@ impl Tracks2d {
     pub fn joint_count(&self) -> usize {
         BODY15.len()
     }
+
+    /// Back to the file format (layout body15, the camera made explicit).
+    pub fn to_file(&self) -> Tracks2dFile {
+        Tracks2dFile {
+            format: TRACKS2D_FORMAT.into(),
+            image: self.image,
+            camera: Some(self.camera),
+            fps: Some(self.fps),
+            layout: Layout::Body15,
+            frames: self
+                .frames
+                .iter()
+                .map(|f| Frame2d {
+                    frame: f.frame,
+                    people: f.people.iter().map(|p| Person2d { id: p.id, keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() }).collect(),
+                })
+                .collect(),
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -85,6 +85,47 @@ pub fn walking_scene(frames: usize, people: usize, noise_px: f32, seed: u64) -> 
     (file, truth)
 }
 
+/// The scene's 2D tracks written as COCO keypoint results without identities, as a 2D pose
+/// estimator would: COCO-17 keypoints (face points placed around the head), a box from the
+/// keypoints, detections of a frame in shuffled order. Invisible people are left out.
+pub fn scene_as_coco(file: &Tracks2dFile, seed: u64) -> serde_json::Value {
+    let mut rng = Rng::new(seed);
+    let mut out = vec![];
+    for f in &file.frames {
+        let mut dets = vec![];
+        for p in &f.people {
+            let k = &p.keypoints;
+            let (head, thorax) = (k[8], k[7]);
+            let scale = ((head[0] - thorax[0]).powi(2) + (head[1] - thorax[1]).powi(2)).sqrt().max(1.0);
+            let face = |dx: f32, dy: f32| [head[0] + dx * scale, head[1] + dy * scale, head[2]];
+            // COCO order: nose, eyes, ears, then shoulders, elbows, wrists, hips, knees, ankles
+            // (left before right).
+            let coco: Vec<[f32; 3]> = vec![
+                face(0.0, 0.1), face(0.15, -0.05), face(-0.15, -0.05), face(0.3, 0.0), face(-0.3, 0.0),
+                k[9], k[12], k[10], k[13], k[11], k[14], k[4], k[1], k[5], k[2], k[6], k[3],
+            ];
+            let visible: Vec<&[f32; 3]> = coco.iter().filter(|q| q[2] > 0.0).collect();
+            if visible.is_empty() {
+                continue;
+            }
+            let (x0, x1) = visible.iter().fold((f32::MAX, f32::MIN), |a, q| (a.0.min(q[0]), a.1.max(q[0])));
+            let (y0, y1) = visible.iter().fold((f32::MAX, f32::MIN), |a, q| (a.0.min(q[1]), a.1.max(q[1])));
+            let score = visible.iter().map(|q| q[2]).sum::<f32>() / 17.0;
+            let flat: Vec<f32> = coco.iter().flat_map(|q| if q[2] > 0.0 { *q } else { [0.0, 0.0, 0.0] }).collect();
+            dets.push(serde_json::json!({
+                "image_id": f.frame, "category_id": 1, "keypoints": flat, "score": score,
+                "bbox": [x0, y0, x1 - x0, y1 - y0],
+            }));
+        }
+        // Detectors list people in no particular order.
+        for i in (1..dets.len()).rev() {
+            dets.swap(i, rng.below(i + 1));
+        }
+        out.extend(dets);
+    }
+    serde_json::Value::Array(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

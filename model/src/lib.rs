@@ -7,6 +7,7 @@
 
 pub mod candle_graph;
 pub mod config;
+pub mod fast;
 pub mod graph;
 pub mod init;
 pub mod lifter;
@@ -15,6 +16,7 @@ pub mod train;
 
 pub use candle_graph::CandleGraph;
 pub use config::Config;
+pub use fast::FastCandleGraph;
 pub use graph::{Dim, Graph, GraphError};
 pub use lifter::{Lifter, LifterInputs, LifterOutputs};
 
