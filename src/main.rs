@@ -47,6 +47,8 @@ enum Command {
         #[arg(long)]
         coco: bool,
     },
+    /// Train the lifter on endless augmented clips made from motion capture.
+    Train(TrainArgs),
     /// Generate multi-person training clips from motion capture (the data engine).
     Augment(AugmentArgs),
     /// Benchmarks.
@@ -79,6 +81,32 @@ struct ExportArgs {
     /// Also save the weights used (useful with --init random).
     #[arg(long)]
     save_weights: Option<PathBuf>,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// Training config (JSON, see `potr3d-model`'s TrainConfig) or a model config (then the
+    /// training defaults apply); the defaults when omitted.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Folder of .bvh motion capture, e.g. ../shared/data/train.
+    #[arg(long)]
+    data: PathBuf,
+    /// The run folder (checkpoints, log, best model, loss curve).
+    #[arg(long)]
+    out: PathBuf,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Override the number of steps (e.g. to extend a run on resume).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Override the seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Stop after this many steps in this invocation (the schedule still spans --steps).
+    #[arg(long)]
+    max_steps_now: Option<u64>,
 }
 
 #[derive(Args)]
@@ -190,6 +218,7 @@ fn main() {
         Command::Describe { model } => describe(model),
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
+        Command::Train(a) => train(a),
         Command::Bench(BenchCommand::Augment { data, count, seed }) => bench_augment(data, count, seed),
         Command::Bench(BenchCommand::Train { config, data, batch, steps, seed }) => bench_train(config, data, batch, steps, seed),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
@@ -425,5 +454,88 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
         median(&mut fwd), median(&mut bwd), median(&mut upd), step, 1.0 / step, batch as f64 / step, flops / step * 1e-9
     );
     println!("(medians of {steps} steps after one warm-up step; RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()));
+    Ok(())
+}
+
+fn train_config(path: &Option<PathBuf>) -> Result<potr3d_model::trainer::TrainConfig> {
+    use potr3d_model::trainer::TrainConfig;
+    let Some(p) = path else { return Ok(TrainConfig::default()) };
+    let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
+    if let Ok(cfg) = serde_json::from_str::<TrainConfig>(&text) {
+        return Ok(cfg);
+    }
+    let model = Config::from_json(&text).with_context(|| format!("{}: neither a training config nor a model config", p.display()))?;
+    Ok(TrainConfig { model, ..TrainConfig::default() })
+}
+
+fn plot_run(dir: &std::path::Path) -> Result<()> {
+    use potr3d_core::plot::{line_plot, Series};
+    let text = std::fs::read_to_string(dir.join("log.jsonl")).unwrap_or_default();
+    let (mut train, mut val) = (vec![], vec![]);
+    let mut ema: Option<f64> = None;
+    for line in text.lines() {
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
+        let step = v["step"].as_f64().unwrap_or(0.0);
+        if let Some(m) = v["val"]["mpjpe_abs_mm"].as_f64() {
+            val.push((step, m));
+        } else if let Some(m) = v["mpjpe_mm"].as_f64() {
+            let e = ema.map_or(m, |e| 0.98 * e + 0.02 * m);
+            ema = Some(e);
+            train.push((step, e));
+        }
+    }
+    let c = line_plot("mpjpe (mm)", "step", &[
+        Series { label: "train (ema)", colour: [0, 90, 200], points: &train },
+        Series { label: "validation", colour: [220, 30, 30], points: &val },
+    ], 720, 420);
+    let p = dir.join("loss.png");
+    write_atomic(&p, &c.to_png()).with_context(|| format!("{}: cannot write", p.display()))
+}
+
+fn train(a: TrainArgs) -> Result<()> {
+    use potr3d_model::trainer::{LogLine, Trainer};
+    let mut cfg = train_config(&a.config)?;
+    if let Some(s) = a.steps {
+        cfg.steps = s;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    let motions = data::load_motions(&a.data, cfg.threads)?;
+    let mut t = Trainer::open(cfg.clone(), motions, &a.out, a.resume)?;
+    println!(
+        "{} {} at step {} of {} ({} parameters); run folder {}",
+        if t.step > 0 { "resuming" } else { "training" },
+        cfg.model.name, t.step, cfg.steps, t.model.lifter.param_count(), a.out.display()
+    );
+    let end = a.max_steps_now.map_or(cfg.steps, |m| (t.step + m).min(cfg.steps));
+    let bar = ProgressBar::new(cfg.steps).with_style(
+        ProgressStyle::with_template("step {pos}/{len} [{bar:30}] {msg} {per_sec} ETA {eta}").expect("template"),
+    );
+    bar.set_position(t.step);
+    let started = std::time::Instant::now();
+    while t.step < end {
+        let t0 = std::time::Instant::now();
+        let st = t.train_one()?;
+        let dt = t0.elapsed().as_secs_f64();
+        t.append_log(&LogLine::Step { step: t.step, loss: st.loss, mpjpe_mm: st.mpjpe_m * 1e3, mpjve_mm: st.mpjve_m * 1e3, lr: cfg.lr_at(t.step - 1), grad_norm: st.grad_norm, step_s: dt })?;
+        bar.set_position(t.step);
+        bar.set_message(format!("loss {:.4} mpjpe {:.0} mm", st.loss, st.mpjpe_m * 1e3));
+        if t.step % cfg.val_every == 0 || t.step == cfg.steps {
+            let m = t.validate()?;
+            t.append_log(&LogLine::Val { step: t.step, val: m })?;
+            if m.mpjpe_abs_mm < t.best_val_mm {
+                t.best_val_mm = m.mpjpe_abs_mm;
+                t.save_best()?;
+            }
+            bar.println(format!("step {}: validation MPJPE {:.1} mm (best {:.1}), PCK_abs {:.1} %", t.step, m.mpjpe_abs_mm, t.best_val_mm, m.pck_abs));
+        }
+        if t.step % cfg.checkpoint_every == 0 || t.step == end {
+            t.save_checkpoint()?;
+            plot_run(&a.out)?;
+        }
+    }
+    bar.finish_and_clear();
+    println!("stopped at step {} of {} after {:.0} s; checkpoint {}", t.step, cfg.steps, started.elapsed().as_secs_f64(), a.out.join("last.ckpt.safetensors").display());
     Ok(())
 }

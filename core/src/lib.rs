@@ -11,6 +11,7 @@ pub mod clip;
 pub mod coco;
 pub mod formats;
 pub mod metrics;
+pub mod plot;
 pub mod rng;
 pub mod skeleton;
 pub mod synthetic;

@@ -13,6 +13,7 @@ pub mod init;
 pub mod lifter;
 pub mod loss;
 pub mod train;
+pub mod trainer;
 
 pub use candle_graph::CandleGraph;
 pub use config::Config;
@@ -33,3 +34,9 @@ pub enum ModelError {
 }
 
 pub type Result<T> = std::result::Result<T, ModelError>;
+
+/// The executor the trainer uses when `fused` is set. Until the fused operations land this is
+/// the reference executor.
+pub fn fast_graph_training(device: &candle_core::Device, rng: potr3d_core::rng::Rng) -> CandleGraph {
+    CandleGraph::training(device, rng)
+}

@@ -1,0 +1,92 @@
+//! The trainer end to end on procedural motion: checkpoints resume exactly, and the run folder
+//! holds what it should.
+
+use potr3d_augment::Sequence;
+use potr3d_core::synthetic::walker_pose;
+use potr3d_model::trainer::{TrainConfig, Trainer};
+use potr3d_model::{Config, Lifter};
+
+fn motions() -> Vec<Sequence> {
+    (0..40)
+        .map(|i| Sequence {
+            name: format!("walk_{i:03}.bvh"),
+            frames: (0..30).map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 0.6 + 0.02 * i as f32, i as f32).map(|q| [q[0], -q[1], -q[2]])).collect(),
+        })
+        .collect()
+}
+
+fn config(steps: u64) -> TrainConfig {
+    TrainConfig {
+        model: Config { name: "tiny".into(), dim: 8, heads: 2, layers: 1, t_max: 5, n_max: 2, mlp_ratio: 1.0, ..Config::default() },
+        steps,
+        batch: 2,
+        warmup_steps: 50,
+        val_clips: 4,
+        val_every: 500,
+        checkpoint_every: 1000,
+        threads: 1,
+        fused: false,
+        ..TrainConfig::default()
+    }
+}
+
+fn weights(t: &Trainer) -> Vec<(String, Vec<f32>)> {
+    t.model.vars.iter().map(|(n, v)| (n.clone(), v.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap())).collect()
+}
+
+#[test]
+fn two_thousand_steps_straight_equal_one_thousand_resumed_twice() {
+    let base = std::env::temp_dir().join(format!("potr3d-trainer-{}", std::process::id()));
+    let (straight_dir, resumed_dir) = (base.join("straight"), base.join("resumed"));
+    let mut straight = Trainer::open(config(2000), motions(), &straight_dir, false).unwrap();
+    for _ in 0..2000 {
+        straight.train_one().unwrap();
+    }
+
+    let mut first = Trainer::open(config(2000), motions(), &resumed_dir, false).unwrap();
+    for _ in 0..1000 {
+        first.train_one().unwrap();
+    }
+    first.save_checkpoint().unwrap();
+    let after_1k = weights(&first);
+    drop(first);
+    // Opening the folder again without --resume is refused: nothing is overwritten.
+    assert!(Trainer::open(config(2000), motions(), &resumed_dir, false).is_err());
+    let mut second = Trainer::open(config(2000), motions(), &resumed_dir, true).unwrap();
+    assert_eq!(second.step, 1000);
+    assert_eq!(weights(&second), after_1k, "the checkpoint restores the weights bit for bit");
+    for _ in 0..1000 {
+        second.train_one().unwrap();
+    }
+    // Bitwise: the CPU backend is deterministic for a fixed thread count.
+    assert_eq!(weights(&second), weights(&straight));
+    // Negative control: the weights did move, so equality is not trivial.
+    assert_ne!(weights(&second), after_1k);
+
+    // A changed config is refused on resume (except the number of steps).
+    let other = TrainConfig { lr: 3e-4, ..config(2000) };
+    assert!(Trainer::open(other, motions(), &resumed_dir, true).is_err());
+    assert!(Trainer::open(config(3000), motions(), &resumed_dir, true).is_ok());
+
+    // The best model written by the trainer loads as a plain lifter.
+    second.save_best().unwrap();
+    let best = Lifter::load(&resumed_dir.join("best.safetensors"), None, &candle_core::Device::Cpu).unwrap();
+    assert_eq!(best.cfg, config(2000).model);
+    std::fs::remove_dir_all(&base).ok();
+}
+
+#[test]
+fn validation_uses_whole_held_out_motions() {
+    let (train, val) = potr3d_model::trainer::split_motions(motions(), 0.25);
+    assert!(!train.is_empty() && !val.is_empty());
+    for v in &val {
+        assert!(train.iter().all(|t| t.name != v.name));
+    }
+    // The split is a function of the names only.
+    let (train2, _) = potr3d_model::trainer::split_motions(motions().into_iter().rev().collect(), 0.25);
+    let mut a: Vec<_> = train.iter().map(|m| m.name.clone()).collect();
+    let mut b: Vec<_> = train2.iter().map(|m| m.name.clone()).collect();
+    a.sort();
+    b.sort();
+    assert_eq!(a, b);
+}
