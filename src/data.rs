@@ -35,6 +35,15 @@ pub fn load_motions(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
     if canonical.components().any(|c| c.as_os_str() == "holdout") {
         bail!("{}: the holdout data is for evaluation only and is never used to make training clips", dir.display());
     }
+    load_any(dir, threads)
+}
+
+/// [`load_motions`] without the holdout guard, for `potr3d eval` only.
+pub fn load_for_evaluation(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
+    load_any(dir, threads)
+}
+
+fn load_any(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
     let files = bvh_files(dir)?;
     let bar = ProgressBar::new(files.len() as u64).with_style(ProgressStyle::with_template("loading motion [{bar:30}] {pos}/{len} files {elapsed}").expect("template"));
     let threads = threads.clamp(1, files.len());

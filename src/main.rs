@@ -1,6 +1,7 @@
 //! The `potr3d` command line: a thin layer over the model, exporter and runtime crates.
 
 mod data;
+mod eval;
 mod input;
 mod render;
 
@@ -46,6 +47,28 @@ enum Command {
         /// Write COCO keypoint results without identities instead of tracks2d.
         #[arg(long)]
         coco: bool,
+    },
+    /// Metrics of a model (.onnx with tract, or .safetensors with candle) on a protocol.
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        /// ../shared/data/train for val and unseen-views, ../shared/data/holdout/cmu-pairs for holdout.
+        #[arg(long)]
+        data: PathBuf,
+        /// val, unseen-views or holdout.
+        #[arg(long)]
+        protocol: String,
+        /// Clips (val and unseen-views).
+        #[arg(long, default_value_t = 256)]
+        clips: usize,
+        /// Camera views per window (holdout).
+        #[arg(long, default_value_t = 8)]
+        views: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also write the metrics as JSON.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Train the lifter on endless augmented clips made from motion capture.
     Train(TrainArgs),
@@ -219,6 +242,7 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
+        Command::Eval { model, data, protocol, clips, views, seed, out } => eval::run(model, data, protocol, clips, seed, views, out),
         Command::Bench(BenchCommand::Augment { data, count, seed }) => bench_augment(data, count, seed),
         Command::Bench(BenchCommand::Train { config, data, batch, steps, seed }) => bench_train(config, data, batch, steps, seed),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),

@@ -18,6 +18,7 @@
 //! bit-identical clips on any thread count.
 
 pub mod geometry;
+pub mod group;
 pub mod occlusion;
 pub mod preview;
 pub mod scene;
