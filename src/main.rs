@@ -26,6 +26,16 @@ enum Command {
     Export(ExportArgs),
     /// Lift tracked 2D keypoints (potr3d.tracks2d.v1) to 3D poses (potr3d.poses3d.v1) with tract.
     Lift(LiftArgs),
+    /// The main job on the shipped default: lift the bundled sample (examples/demo.tracks2d.json)
+    /// with the shipped model and write the poses and a render.
+    Demo {
+        /// The model (default: the shipped one).
+        #[arg(long, default_value = "models/potr3d.onnx")]
+        model: PathBuf,
+        /// The output folder.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+    },
     /// Print what a model file says about itself.
     Describe {
         /// The .onnx model.
@@ -154,6 +164,9 @@ struct AugmentArgs {
     /// Write the clips as potr3d.augmented.v1 JSON (tracks2d inputs + 3D truth).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Write the first clip's 2D input alone as potr3d.tracks2d.v1 (e.g. a sample to lift).
+    #[arg(long)]
+    tracks2d: Option<PathBuf>,
     #[arg(long, default_value_t = 2)]
     threads: usize,
 }
@@ -239,6 +252,7 @@ fn main() {
         Command::Export(a) => export(a),
         Command::Lift(a) => lift(a),
         Command::Describe { model } => describe(model),
+        Command::Demo { model, out } => demo(model, out),
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
@@ -382,8 +396,8 @@ fn augment(a: AugmentArgs) -> Result<()> {
     if a.count == 0 || a.count > 1_000_000 {
         bail!("--count must be in 1..=1000000");
     }
-    if a.preview.is_none() && a.out.is_none() {
-        bail!("nothing to do: give --preview PNG and/or --out FILE");
+    if a.preview.is_none() && a.out.is_none() && a.tracks2d.is_none() {
+        bail!("nothing to do: give --preview PNG, --out FILE and/or --tracks2d FILE");
     }
     let cfg = augment_config(&a.config)?;
     let motions = data::load_motions(&a.data, a.threads)?;
@@ -401,6 +415,11 @@ fn augment(a: AugmentArgs) -> Result<()> {
         let file = potr3d_augment::export::to_file(&clips, &cfg, a.seed);
         write_atomic(p, &serde_json::to_vec(&file)?).with_context(|| format!("{}: cannot write", p.display()))?;
         println!("wrote {} ({} clips)", p.display(), clips.len());
+    }
+    if let Some(p) = &a.tracks2d {
+        let file = potr3d_augment::export::to_file(&clips[..1], &cfg, a.seed);
+        write_atomic(p, &serde_json::to_vec(&file.clips[0].tracks)?).with_context(|| format!("{}: cannot write", p.display()))?;
+        println!("wrote {} (clip {} as potr3d.tracks2d.v1, {} people, {} frames)", p.display(), clips[0].index, clips[0].persons, clips[0].t);
     }
     Ok(())
 }
@@ -562,4 +581,23 @@ fn train(a: TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     println!("stopped at step {} of {} after {:.0} s; checkpoint {}", t.step, cfg.steps, started.elapsed().as_secs_f64(), a.out.join("last.ckpt.safetensors").display());
     Ok(())
+}
+
+fn demo(model: PathBuf, out: PathBuf) -> Result<()> {
+    let input = PathBuf::from("examples/demo.tracks2d.json");
+    if !input.exists() {
+        bail!("{}: the bundled sample is missing (run from the repository root)", input.display());
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    lift(LiftArgs {
+        input,
+        model,
+        image_size: None,
+        focal: None,
+        too_many: None,
+        out: out.join("demo.poses3d.json"),
+        overlap: None,
+        tracks_out: None,
+        render: Some(out.join("demo.gif")),
+    })
 }
