@@ -35,8 +35,8 @@ pub enum ModelError {
 
 pub type Result<T> = std::result::Result<T, ModelError>;
 
-/// The executor the trainer uses when `fused` is set. Until the fused operations land this is
-/// the reference executor.
-pub fn fast_graph_training(device: &candle_core::Device, rng: potr3d_core::rng::Rng) -> CandleGraph {
-    CandleGraph::training(device, rng)
+/// The executor the trainer uses when `fused` is set: the reference executor with the fused
+/// LayerNorm, GELU, attention and linear layers of [`fast`] swapped in.
+pub fn fast_graph_training(device: &candle_core::Device, rng: potr3d_core::rng::Rng) -> FastCandleGraph {
+    FastCandleGraph::training(device, rng)
 }

@@ -1,0 +1,186 @@
+//! LayerNorm over the last axis with affine gamma and beta, as one op with its own backward.
+//!
+//! Forward per row of width C: mean, variance (two passes over the row, which sits in L1),
+//! `y = (x - mean) * rstd * gamma + beta` with `rstd = 1 / sqrt(var + eps)` (biased variance, as
+//! the reference composition and ONNX LayerNormalization).
+//!
+//! Backward: mean and rstd are recomputed from x (a pass over a row in cache is cheaper than
+//! storing them next to the output, which a single-output custom op cannot do anyway). With
+//! `xhat = (x - mean) * rstd` and `g = dy * gamma`:
+//!   dx = rstd * (g - mean(g) - xhat * mean(g * xhat)),
+//!   dgamma = sum over rows of dy * xhat, dbeta = sum over rows of dy,
+//! the row sums accumulated per thread and added at the end.
+
+use super::par::{for_parts, parts_for, OutPtr};
+use super::simd::{self, multiversion};
+use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+
+const NAME: &str = "fast-layer-norm";
+/// Rows per thread below which a single thread does the whole op.
+const MIN_ROWS: usize = 2048;
+
+/// A deliberately wrong backward, for negative controls in tests.
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LnFault {
+    None,
+    /// The `xhat * mean(g * xhat)` term of dx with the wrong sign.
+    SignOfVarianceTerm,
+    /// dgamma without the normalisation (dy * (x - mean) instead of dy * xhat).
+    GammaUnnormalised,
+}
+
+struct LayerNormOp {
+    eps: f32,
+    fault: LnFault,
+}
+
+multiversion! {
+    fn fwd_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+        let c = gamma.len();
+        let inv_c = 1.0 / c as f32;
+        for (xr, yr) in x.chunks_exact(c).zip(y.chunks_exact_mut(c)) {
+            let mean = simd::sum(xr) * inv_c;
+            for j in 0..c {
+                yr[j] = xr[j] - mean;
+            }
+            let rstd = 1.0 / (simd::dot(yr, yr) * inv_c + eps).sqrt();
+            for j in 0..c {
+                yr[j] = yr[j] * rstd * gamma[j] + beta[j];
+            }
+        }
+    }
+}
+
+multiversion! {
+    fn bwd_rows(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32], scratch: &mut [f32]) {
+        let c = gamma.len();
+        let inv_c = 1.0 / c as f32;
+        let (xhat, g) = scratch.split_at_mut(c);
+        for ((xr, dyr), dxr) in x.chunks_exact(c).zip(dy.chunks_exact(c)).zip(dx.chunks_exact_mut(c)) {
+            // Recomputed exactly as in the forward.
+            let mean = simd::sum(xr) * inv_c;
+            for j in 0..c {
+                xhat[j] = xr[j] - mean;
+            }
+            let rstd = 1.0 / (simd::dot(xhat, xhat) * inv_c + eps).sqrt();
+            if fault == LnFault::GammaUnnormalised {
+                for j in 0..c {
+                    dgamma[j] += dyr[j] * xhat[j];
+                }
+            }
+            for j in 0..c {
+                xhat[j] *= rstd;
+                g[j] = dyr[j] * gamma[j];
+            }
+            let m1 = simd::sum(g) * inv_c;
+            let m2 = simd::dot(g, xhat) * inv_c;
+            let m2 = if fault == LnFault::SignOfVarianceTerm { -m2 } else { m2 };
+            for j in 0..c {
+                dxr[j] = rstd * (g[j] - m1 - xhat[j] * m2);
+            }
+            if fault != LnFault::GammaUnnormalised {
+                for j in 0..c {
+                    dgamma[j] += dyr[j] * xhat[j];
+                }
+            }
+            for j in 0..c {
+                dbeta[j] += dyr[j];
+            }
+        }
+    }
+}
+
+fn check_params(c: usize, gamma: usize, beta: usize) -> Result<()> {
+    if gamma != c || beta != c {
+        bail!("{NAME}: gamma ({gamma}) and beta ({beta}) must match the last axis ({c})");
+    }
+    Ok(())
+}
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+        let _timer = super::prof::timer(super::prof::Slot::LayerNormFwd);
+        let x = cpu_f32(NAME, s1, l1)?;
+        let gamma = cpu_f32(NAME, s2, l2)?;
+        let beta = cpu_f32(NAME, s3, l3)?;
+        let c = *l1.dims().last().unwrap_or(&0);
+        check_params(c, gamma.len(), beta.len())?;
+        let rows = if c == 0 { 0 } else { x.len() / c };
+        let mut y = vec![0f32; x.len()];
+        let out = OutPtr::new(&mut y);
+        for_parts(rows, MIN_ROWS, |_, r| {
+            // SAFETY: parts get disjoint row ranges.
+            let yr = unsafe { out.range(r.start * c..r.end * c) };
+            fwd_rows(&x[r.start * c..r.end * c], gamma, beta, self.eps, yr);
+        });
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, gamma: &Tensor, _beta: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let _timer = super::prof::timer(super::prof::Slot::LayerNormBwd);
+        let grad = grad.contiguous()?;
+        let (xg, gg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, gamma)?, F32Guard::new(NAME, &grad)?);
+        let (xs, gs, dys) = (xg.slice(), gg.slice(), dyg.slice());
+        let c = gs.len();
+        let rows = if c == 0 { 0 } else { xs.len() / c };
+        let mut dx = vec![0f32; xs.len()];
+        let parts = parts_for(rows, MIN_ROWS);
+        // Per part: dgamma (c), dbeta (c), scratch (2c).
+        let mut partial = vec![0f32; parts * 4 * c];
+        let out = OutPtr::new(&mut dx);
+        let pout = OutPtr::new(&mut partial);
+        let used = for_parts(rows, MIN_ROWS, |p, r| {
+            // SAFETY: disjoint row ranges of dx, and part p's own slice of `partial`.
+            let dxr = unsafe { out.range(r.start * c..r.end * c) };
+            let buf = unsafe { pout.range(p * 4 * c..(p + 1) * 4 * c) };
+            let (dg, rest) = buf.split_at_mut(c);
+            let (db, scratch) = rest.split_at_mut(c);
+            bwd_rows(&xs[r.start * c..r.end * c], &dys[r.start * c..r.end * c], gs, self.eps, self.fault, dxr, dg, db, scratch);
+        });
+        debug_assert_eq!(used, parts);
+        let mut dgamma = vec![0f32; c];
+        let mut dbeta = vec![0f32; c];
+        for p in 0..parts {
+            let b = &partial[p * 4 * c..];
+            for j in 0..c {
+                dgamma[j] += b[j];
+                dbeta[j] += b[c + j];
+            }
+        }
+        drop((xg, gg, dyg));
+        Ok((Some(tensor(dx, x.dims())?), Some(tensor(dgamma, &[c])?), Some(tensor(dbeta, &[c])?)))
+    }
+}
+
+/// LayerNorm of `x` over its last axis: `(x - mean) / sqrt(var + eps) * gamma + beta`, with
+/// gradients for x, gamma and beta. f32 on the CPU only.
+pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    layer_norm_with_fault(x, gamma, beta, eps, LnFault::None)
+}
+
+/// `layer_norm` with a deliberately wrong backward (tests' negative controls only).
+#[doc(hidden)]
+pub fn layer_norm_with_fault(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64, fault: LnFault) -> Result<Tensor> {
+    for t in [x, gamma, beta] {
+        check_cpu_f32(NAME, t)?;
+    }
+    let c = x.dim(candle_core::D::Minus1)?;
+    check_params(c, gamma.elem_count(), beta.elem_count())?;
+    let x = x.contiguous()?;
+    let flat = |t: &Tensor| -> Result<Tensor> {
+        let t = t.contiguous()?;
+        if t.rank() == 1 {
+            Ok(t)
+        } else {
+            t.flatten_all()
+        }
+    };
+    let (gamma, beta) = (flat(gamma)?, flat(beta)?);
+    x.apply_op3(&gamma, &beta, LayerNormOp { eps: eps as f32, fault })
+}
