@@ -271,6 +271,12 @@ impl Graph for OnnxGraph {
         Ok(self.node("ReduceMax", &[&x.name], vec![attr_ints("axes", &[-1]), attr_int("keepdims", 1)], x.rank, x.elem))
     }
 
+    fn reduce_sum(&mut self, x: &Value, axis: usize) -> GResult<Value> {
+        // ReduceSum takes `axes` as an input from opset 13 (the other Reduce* ops from 18).
+        let axes = self.const_i64(&[axis as i64]);
+        Ok(self.node("ReduceSum", &[&x.name, &axes.name], vec![attr_int("keepdims", 1)], x.rank, x.elem))
+    }
+
     fn greater_equal(&mut self, a: &Value, b: &Value) -> GResult<Value> {
         Ok(self.binary("GreaterOrEqual", a, b))
     }

@@ -147,6 +147,10 @@ impl Graph for CandleGraph {
         Ok(candle_nn::ops::softmax(x, D::Minus1)?)
     }
 
+    fn reduce_sum(&mut self, x: &Tensor, axis: usize) -> GResult<Tensor> {
+        Ok(x.sum_keepdim(axis)?)
+    }
+
     fn reduce_max_last(&mut self, x: &Tensor) -> GResult<Tensor> {
         Ok(x.max_keepdim(D::Minus1)?)
     }

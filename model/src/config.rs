@@ -29,6 +29,15 @@ pub struct Config {
     /// Keypoints whose confidence is below this become the mask token.
     pub mask_threshold: f32,
     pub layer_norm_eps: f64,
+    /// A constant added to the head's root depth output before decoding, in the raw unit
+    /// (depth / focal in screen units): the network starts from a person about this far away
+    /// (4 x 2 fx / w, 7.6 m for fx = 0.95 w) instead of at the camera.
+    #[serde(default = "default_root_depth_prior")]
+    pub root_depth_prior: f32,
+}
+
+fn default_root_depth_prior() -> f32 {
+    4.0
 }
 
 impl Default for Config {
@@ -48,6 +57,7 @@ impl Default for Config {
             drop_path: 0.1,
             mask_threshold: 0.3,
             layer_norm_eps: 1e-5,
+            root_depth_prior: default_root_depth_prior(),
         }
     }
 }
@@ -98,6 +108,9 @@ impl Config {
         }
         if !(0.0..=1.0).contains(&self.mask_threshold) {
             return bad(format!("mask_threshold must be in [0, 1], found {}", self.mask_threshold));
+        }
+        if !(self.root_depth_prior.is_finite() && self.root_depth_prior.abs() < 1000.0) {
+            return bad(format!("root_depth_prior must be a finite number, found {}", self.root_depth_prior));
         }
         if !(self.layer_norm_eps > 0.0 && self.layer_norm_eps < 1.0) {
             return bad(format!("layer_norm_eps must be in (0, 1), found {}", self.layer_norm_eps));

@@ -77,6 +77,8 @@ pub trait Graph {
     fn softmax_last(&mut self, x: &Self::T) -> GResult<Self::T>;
     /// Max over the last axis, kept as size 1.
     fn reduce_max_last(&mut self, x: &Self::T) -> GResult<Self::T>;
+    /// Sum over `axis`, kept as size 1.
+    fn reduce_sum(&mut self, x: &Self::T, axis: usize) -> GResult<Self::T>;
     /// Element-wise `a >= b` as a boolean tensor.
     fn greater_equal(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
     /// Boolean to f32 (1.0 / 0.0).

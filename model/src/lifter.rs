@@ -202,6 +202,9 @@ pub struct Lifter {
     layers: Vec<Layer>,
     head_norm: LayerNormParams,
     head: LinearParams,
+    /// A learned bias per joint [K, 3] on the head's output: the root and the other joints
+    /// regress quantities of different kinds and sizes.
+    joint_bias: Param,
 }
 
 impl Lifter {
@@ -224,6 +227,7 @@ impl Lifter {
             layers,
             head_norm: layer_norm(&vb.pp("head_norm"), d, cfg.layer_norm_eps)?,
             head: linear(&vb.pp("head"), d, 3)?,
+            joint_bias: param(&vb, &[k, 3], "joint_bias", Init::Const(0.0))?,
         })
     }
 
@@ -247,6 +251,7 @@ impl Lifter {
         }
         ln(&mut out, &self.head_norm);
         lin(&mut out, &self.head);
+        out.push(&self.joint_bias);
         out
     }
 
@@ -316,9 +321,30 @@ impl Lifter {
             x = layer.forward(g, &x, &bias)?;
         }
 
-        // Head: [B, T, N, K, D] -> [B, T, N, K, 3]
+        // Head: [B, T, N, K, D] -> [B, T, N, K, 3], plus a bias per joint.
         let h = g.layer_norm(&x, &self.head_norm)?;
-        let raw = g.linear(&h, &self.head)?;
+        let h = g.linear(&h, &self.head)?;
+        let joint_bias = g.param(&self.joint_bias)?; // [K, 3]
+        let h = g.add(&h, &joint_bias)?;
+        // The root's raw output is the head's correction to a prior: the screen position of the
+        // mean of the person's valid keypoints in that frame, and depth / focal = the config's
+        // root_depth_prior. Raw keeps its meaning (screen x, screen y, depth / focal); the network
+        // only has to learn the difference.
+        let valid5f = g.reshape(&valid_f, &[keep, keep, keep, keep, one])?; // [B, T, N, K, 1]
+        let weighted = g.mul(&screen, &valid5f)?; // [B, T, N, K, 2]
+        let sum_xy = g.reduce_sum(&weighted, 3)?; // [B, T, N, 1, 2]
+        let count = g.reduce_sum(&valid5f, 3)?; // [B, T, N, 1, 1]
+        let has_any = g.greater_equal(&count, &one_c)?;
+        let count = g.select(&has_any, &count, &one_c)?;
+        let mean_xy = g.div(&sum_xy, &count)?; // 0 for an empty slot
+        let h_root = g.slice(&h, 3, 0, 1)?; // [B, T, N, 1, 3]
+        let (hx, hz) = (g.slice(&h_root, 4, 0, 2)?, g.slice(&h_root, 4, 2, 3)?);
+        let root_xy = g.add(&hx, &mean_xy)?;
+        let prior = g.scalar(self.cfg.root_depth_prior)?;
+        let root_z = g.add(&hz, &prior)?;
+        let root_raw = g.concat(&[&root_xy, &root_z], 4)?;
+        let rest_raw = g.slice(&h, 3, 1, k)?;
+        let raw = g.concat(&[&root_raw, &rest_raw], 3)?;
 
         // Decode the root (joint 0): pixels from screen, depth from depth / focal_screen.
         let root = g.slice(&raw, 3, 0, 1)?; // [B, T, N, 1, 3]

@@ -447,6 +447,30 @@ fn key_padding_gives_masked_keys_exactly_zero_weight() {
 }
 
 #[test]
+fn nan_propagates_like_the_reference() {
+    // A NaN in one query must not be hidden (e.g. by a clamp inside exp): it poisons its own
+    // outputs in the fused kernels as in the reference, and nothing else.
+    let mut rng = Rng::new(9);
+    let (s, h, dh) = (27, 8, 8);
+    let mut qv = values(&randn(&mut rng, &[2, s, h * dh], 0.0, 1.0));
+    qv[3 * h * dh + 5] = f32::NAN; // item 0, query 3, head 0
+    let q = Tensor::from_vec(qv, (2, s, h * dh), &dev()).unwrap();
+    let k = randn(&mut rng, &[2, s, h * dh], 0.0, 1.0);
+    let v = randn(&mut rng, &[2, s, h * dh], 0.0, 1.0);
+    let nan_at = |t: &Tensor| values(t).iter().enumerate().filter(|(_, x)| x.is_nan()).map(|(i, _)| i).collect::<Vec<_>>();
+    let reference = nan_at(&attn_reference_packed(&[q.clone(), k.clone(), v.clone()], h).unwrap());
+    assert!(!reference.is_empty());
+    for portable in [false, true] {
+        let y = attention_with_fault(&q, &k, &v, None, Some(h), AttnFault::None, portable).unwrap();
+        assert_eq!(nan_at(&y), reference, "portable: {portable}");
+    }
+    let x = Tensor::new(&[[1f32, f32::NAN, 0.5, 2.0]], &dev()).unwrap();
+    assert!(values(&fast::gelu_erf(&x).unwrap())[1].is_nan());
+    let g = Tensor::ones(4, DType::F32, &dev()).unwrap();
+    assert!(values(&fast::layer_norm(&x, &g, &g, 1e-5).unwrap()).iter().all(|v| v.is_nan()));
+}
+
+#[test]
 fn unsupported_inputs_are_clear_errors() {
     let x = Tensor::zeros((4, 64), DType::F64, &dev()).unwrap();
     let g = Tensor::ones(64, DType::F64, &dev()).unwrap();

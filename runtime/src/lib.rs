@@ -60,7 +60,7 @@ pub struct Model {
 /// made by it and is refused, naming the op.
 const KNOWN_OPS: &[&str] = &[
     "Add", "Sub", "Mul", "Div", "MatMul", "Reshape", "Transpose", "Slice", "Shape", "Concat", "Expand", "Softmax",
-    "ReduceMax", "GreaterOrEqual", "Cast", "Where", "LayerNormalization", "Erf", "Identity",
+    "ReduceMax", "ReduceSum", "GreaterOrEqual", "Cast", "Where", "LayerNormalization", "Erf", "Identity",
 ];
 
 fn meta<'a>(props: &'a [pb::StringStringEntryProto], key: &str) -> Option<&'a str> {

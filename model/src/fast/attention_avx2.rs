@@ -8,14 +8,15 @@ use super::attention::{load_head, AttnFault, Job, Scratch};
 use std::arch::x86_64::*;
 
 /// exp(x) for x <= 0 (as in a max-subtracted softmax): Cody-Waite reduction and a degree-7
-/// polynomial, exactly 0 below -87.
+/// polynomial, exactly 0 below -87, NaN for NaN.
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn exp_nonpositive(x: __m256) -> __m256 {
     let lo = _mm256_set1_ps(-87.0);
     let magic = _mm256_set1_ps(12_582_912.0);
     let under = _mm256_cmp_ps::<_CMP_LT_OQ>(x, lo);
-    let xc = _mm256_max_ps(x, lo);
+    // max_ps returns its second operand when either is NaN: a NaN score stays NaN.
+    let xc = _mm256_max_ps(lo, x);
     let t = _mm256_fmadd_ps(xc, _mm256_set1_ps(std::f32::consts::LOG2_E), magic);
     let n = _mm256_sub_ps(t, magic);
     let r = _mm256_fnmadd_ps(n, _mm256_set1_ps(0.693_359_4), xc);

@@ -84,6 +84,9 @@ impl Graph for FastCandleGraph {
     fn reduce_max_last(&mut self, x: &Tensor) -> GResult<Tensor> {
         self.inner.reduce_max_last(x)
     }
+    fn reduce_sum(&mut self, x: &Tensor, axis: usize) -> GResult<Tensor> {
+        self.inner.reduce_sum(x, axis)
+    }
     fn greater_equal(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
         self.inner.greater_equal(a, b)
     }
