@@ -493,7 +493,7 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
     for fused in [false, true] {
         let model = TrainableLifter::new(&Lifter::random(&cfg, seed, &dev)?, &dev)?;
         let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0 };
+        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
         let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
         for (s, b) in batches.iter().enumerate() {
             let rng = potr3d_core::rng::Rng::stream(seed, s as u64);

@@ -44,11 +44,23 @@ pub fn mpjve(pred: &Tensor, target: &Tensor, mask: &Tensor, root_weight: f64) ->
     mpjpe(&vel(pred)?, &vel(target)?, &m, root_weight)
 }
 
-/// MPJPE + lambda * MPJVE; returns (total, mpjpe, mpjve).
-pub fn pose_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, lambda: f64, root_weight: f64) -> Result<(Tensor, Tensor, Tensor)> {
+/// Root-relative MPJPE: both poses with their root (joint 0) subtracted.
+pub fn mpjpe_rel(pred: &Tensor, target: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    let rel = |x: &Tensor| -> Result<Tensor> { x.broadcast_sub(&x.narrow(3, 0, 1)?) };
+    mpjpe(&rel(pred)?, &rel(target)?, mask, 1.0)
+}
+
+/// MPJPE + rel_weight * root-relative MPJPE + lambda * MPJVE; returns (total, mpjpe, mpjve).
+///
+/// The root-relative term keeps the pose learning while the root is still far off: with the
+/// absolute term alone, every joint's offset is pulled to make up for the root's error.
+pub fn pose_loss(pred: &Tensor, target: &Tensor, mask: &Tensor, lambda: f64, root_weight: f64, rel_weight: f64) -> Result<(Tensor, Tensor, Tensor)> {
     let p = mpjpe(pred, target, mask, root_weight)?;
     let v = mpjve(pred, target, mask, root_weight)?;
-    let total = (&p + (&v * lambda)?)?;
+    let mut total = (&p + (&v * lambda)?)?;
+    if rel_weight != 0.0 {
+        total = (total + (mpjpe_rel(pred, target, mask)? * rel_weight)?)?;
+    }
     Ok((total, p, v))
 }
 
@@ -82,5 +94,9 @@ mod tests {
         // Negative control: unmasking person 1 changes the loss.
         let all = Tensor::ones((1, 2, 2), candle_core::DType::F32, &dev).unwrap();
         assert!(mpjpe(&pred, &target, &all, 1.0).unwrap().to_scalar::<f32>().unwrap() > 10.0);
+        // A pose shifted as a whole has no root-relative error; a moved joint does.
+        let shifted = (&target + 2.0).unwrap();
+        assert!(mpjpe_rel(&shifted, &target, &all).unwrap().to_scalar::<f32>().unwrap() < 1e-5);
+        assert!(mpjpe_rel(&pred, &target, &mask).unwrap().to_scalar::<f32>().unwrap() > 0.1);
     }
 }

@@ -170,6 +170,8 @@ pub struct StepOptions {
     pub root_weight: f64,
     /// Clip the global gradient norm to this (0: no clipping).
     pub clip: f64,
+    /// Weight of the root-relative MPJPE term.
+    pub rel_weight: f64,
 }
 
 /// One training step with the reference candle executor (dropout masks from `rng`).
@@ -181,10 +183,10 @@ pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, 
 /// One training step on any candle-backed executor `g` (the reference one or a fused one):
 /// forward, loss, backward, gradient-norm clipping, AdamW update.
 pub fn train_step_with<G: crate::Graph<T = Tensor>>(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, g: &mut G, o: StepOptions) -> Result<StepStats> {
-    let StepOptions { lr, lambda, root_weight, clip } = o;
+    let StepOptions { lr, lambda, root_weight, clip, rel_weight } = o;
     let t0 = std::time::Instant::now();
     let out = model.lifter.forward(g, &batch.inputs)?;
-    let (loss, p, v) = pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight)?;
+    let (loss, p, v) = pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight, rel_weight)?;
     let t1 = std::time::Instant::now();
     let grads = loss.backward()?;
     let t2 = std::time::Instant::now();

@@ -38,6 +38,9 @@ pub struct TrainConfig {
     pub lambda: f64,
     /// Extra weight of the root joint.
     pub root_weight: f64,
+    /// Weight of the root-relative MPJPE term added to the loss.
+    #[serde(default = "default_rel_weight")]
+    pub rel_weight: f64,
     /// Clip the global gradient norm to this (0: off).
     pub clip: f64,
     /// Share of motion files held out for validation (whole files, never frames of a training clip).
@@ -49,6 +52,10 @@ pub struct TrainConfig {
     pub threads: usize,
     /// Use the fused training executor when available.
     pub fused: bool,
+}
+
+fn default_rel_weight() -> f64 {
+    1.0
 }
 
 impl Default for TrainConfig {
@@ -65,6 +72,7 @@ impl Default for TrainConfig {
             min_lr_ratio: 0.05,
             lambda: 1.0,
             root_weight: 1.0,
+            rel_weight: default_rel_weight(),
             clip: 1.0,
             val_fraction: 0.1,
             val_clips: 128,
@@ -238,7 +246,7 @@ impl Trainer {
     pub fn train_one(&mut self) -> Result<StepStats> {
         let clips = self.train.clips(self.step * self.cfg.batch as u64, self.cfg.batch, self.cfg.threads).map_err(|e| ModelError::Config(e.to_string()))?;
         let batch = TrainBatch::from_clips(&clips, self.cfg.model.mask_threshold, &self.device)?;
-        let o = StepOptions { lr: self.cfg.lr_at(self.step), lambda: self.cfg.lambda, root_weight: self.cfg.root_weight, clip: self.cfg.clip };
+        let o = StepOptions { lr: self.cfg.lr_at(self.step), lambda: self.cfg.lambda, root_weight: self.cfg.root_weight, clip: self.cfg.clip, rel_weight: self.cfg.rel_weight };
         let rng = self.step_graph_rng(self.step);
         let stats = if self.cfg.fused {
             let mut g = crate::fast_graph_training(&self.device, rng);

@@ -556,7 +556,7 @@ mod model {
         let b = train_batch(&cfg, 3);
         let grads = |g: &mut dyn FnMut(&LifterInputs<Tensor>) -> potr3d_model::LifterOutputs<Tensor>| {
             let out = g(&b.inputs);
-            let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap();
+            let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
             (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
         };
         let mut reference = CandleGraph::training(&dev(), Rng::new(21));
@@ -622,7 +622,7 @@ mod model {
         let paths = std::env::var("POTR3D_BENCH_PATHS").unwrap_or_else(|_| "both".into());
         let cfg = Config::default();
         let batches: Vec<TrainBatch> = (0..2).map(|_| train_batch(&cfg, 16)).collect();
-        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0 };
+        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
         for path in ["reference", "fast"] {
             if paths != "both" && paths != path {
                 continue;

@@ -32,7 +32,7 @@ fn every_parameter_receives_a_nonzero_gradient() {
     let b = batch(&cfg, 4);
     let mut g = CandleGraph::training(&dev, Rng::new(1));
     let out = model.lifter.forward(&mut g, &b.inputs).unwrap();
-    let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap();
+    let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
     let grads = loss.backward().unwrap();
     let mut missing = vec![];
     for (name, var) in &model.vars {
@@ -61,10 +61,10 @@ fn a_tiny_model_overfits_one_batch() {
     let mut opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: 3e-3, weight_decay: 0.0, ..Default::default() }).unwrap();
     let b = batch(&cfg, 4);
     let mut rng = Rng::new(5);
-    let first = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0 }).unwrap();
+    let first = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0, rel_weight: 1.0 }).unwrap();
     let mut last = first;
     for _ in 0..300 {
-        last = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0 }).unwrap();
+        last = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0, rel_weight: 1.0 }).unwrap();
     }
     eprintln!("overfit: MPJPE {:.3} m -> {:.3} m", first.mpjpe_m, last.mpjpe_m);
     assert!(last.mpjpe_m < 0.1 * first.mpjpe_m, "{:.3} -> {:.3}", first.mpjpe_m, last.mpjpe_m);
