@@ -97,6 +97,10 @@ mod tests {
         // A pose shifted as a whole has no root-relative error; a moved joint does.
         let shifted = (&target + 2.0).unwrap();
         assert!(mpjpe_rel(&shifted, &target, &all).unwrap().to_scalar::<f32>().unwrap() < 1e-5);
-        assert!(mpjpe_rel(&pred, &target, &mask).unwrap().to_scalar::<f32>().unwrap() > 0.1);
+        let mut one = vec![0f32; 24];
+        one[3] = 1.0; // t=0, n=0, joint 1, x
+        let moved = Tensor::from_vec(one, (1, 2, 2, 2, 3), &dev).unwrap();
+        let e = mpjpe_rel(&moved, &target, &mask).unwrap().to_scalar::<f32>().unwrap();
+        assert!((e - 0.25).abs() < 1e-4, "{e}"); // 1 m on one of 4 counted joints
     }
 }
