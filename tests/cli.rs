@@ -209,3 +209,39 @@ fn coco_results_without_ids_are_tracked_and_lifted() {
     fails_with(&potr3d(&["lift", p(&coco), "--model", p(&model), "--out", p(&out2)]), "give --image-size");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The largest joint displacement between consecutive output frames, per frame (index t is the
+/// step from frame t - 1 to t), over all persons.
+fn frame_steps(poses: &Poses3dFile) -> Vec<f32> {
+    let mut steps = vec![0f32; poses.frames.len()];
+    for t in 1..poses.frames.len() {
+        for b in &poses.frames[t].people {
+            let Some(a) = poses.frames[t - 1].people.iter().find(|a| a.id == b.id) else { continue };
+            for (p, q) in a.joints.iter().zip(&b.joints) {
+                let d = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+                steps[t] = steps[t].max(d);
+            }
+        }
+    }
+    steps
+}
+
+#[test]
+fn the_shipped_model_shows_no_seam_jump_between_clips() {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx");
+    assert!(model.exists(), "models/potr3d.onnx is the shipped model and must be in the repository");
+    let dir = common::scratch("cli-seams");
+    let input = dir.join("long.json");
+    ok(&potr3d(&["sample", "--out", p(&input), "--frames", "150", "--people", "2", "--seed", "9", "--noise", "0.5"]));
+    let out = dir.join("long.poses.json");
+    ok(&potr3d(&["lift", p(&input), "--model", p(&model), "--out", p(&out)]));
+    let steps = frame_steps(&Poses3dFile::read(&out).unwrap());
+    // Seam frames: those that two clips cover (T_max 27, the default overlap of 9).
+    let windows = potr3d_core::clip::plan_clips(150, 27, 9);
+    let seam = |t: usize| windows.iter().filter(|w| (w.start..w.start + w.len).contains(&t) || (w.start..w.start + w.len).contains(&(t - 1))).count() > 1;
+    let seam_max = (1..steps.len()).filter(|&t| seam(t)).map(|t| steps[t]).fold(0.0, f32::max);
+    let inner_max = (1..steps.len()).filter(|&t| !seam(t)).map(|t| steps[t]).fold(0.0, f32::max);
+    eprintln!("largest frame-to-frame joint step: {:.1} mm across seams, {:.1} mm inside clips", seam_max * 1e3, inner_max * 1e3);
+    assert!(seam_max <= inner_max, "a seam jumps {seam_max} m, more than the model's own motion inside clips ({inner_max} m)");
+    std::fs::remove_dir_all(&dir).ok();
+}
