@@ -12,7 +12,7 @@ use potr3d_core::rng::Rng;
 /// image column, the floor a sampled height below the camera. No per-person augmentation.
 /// `None` when the draw is not valid (the caller draws again).
 pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[String], rng: &mut Rng) -> Option<Scene> {
-    let t = persons.first()?.len();
+    persons.first()?;
     let [w, h] = cfg.image_sizes[rng.below(cfg.image_sizes.len())];
     let image = ImageSize { width: w, height: h };
     let f = rng.range(cfg.focal_over_width[0] as f64, cfg.focal_over_width[1] as f64) as f32 * w;
@@ -53,6 +53,5 @@ pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[Str
         .iter()
         .map(|n| PersonRecord { source: n.clone(), start_frame: 0, flipped: false, size: 1.0, azimuth: 0.0, theta: 0.0, alpha: 0.0, beta: 0.0 })
         .collect();
-    let _ = t;
     Some(Scene { image, intrinsics: cam, persons: placed, people, camera_height, gamma: 0.0, phi, plane })
 }

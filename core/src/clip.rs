@@ -94,10 +94,15 @@ impl DenseClip {
     /// Packs `window` of `timeline`. Slots are the ids with at least one keypoint at or above
     /// `threshold` in the window, in increasing id order.
     pub fn pack(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32) -> Self {
+        Self::pack_only(frames, timeline, window, k, threshold, &|_| true)
+    }
+
+    /// [`DenseClip::pack`] of the persons for whom `keep(id)` holds.
+    pub fn pack_only(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Self {
         let entries = || (window.start..window.start + window.len).filter_map(|t| timeline.slots[t].map(|i| (t, &frames[i])));
         let mut ids: Vec<i64> = entries()
             .flat_map(|(_, f)| f.people.iter())
-            .filter(|p| p.keypoints.iter().any(|kp| kp.score >= threshold))
+            .filter(|p| keep(p.id) && p.keypoints.iter().any(|kp| kp.score >= threshold))
             .map(|p| p.id)
             .collect();
         ids.sort_unstable();

@@ -5,6 +5,12 @@
 //! `Rng::stream(seed, id)` gives independent streams, so work split over threads stays
 //! deterministic whatever the thread count.
 
+/// FNV-1a of a name: a hash that is stable across processes and machines (std's is randomised),
+/// for per-name random streams and for name-based data splits.
+pub fn name_hash(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Rng {
     s: [u64; 4],

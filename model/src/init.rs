@@ -7,7 +7,7 @@
 use crate::{Config, Lifter, ModelError, Result};
 use candle_core::{DType, Device, Shape, Tensor};
 use candle_nn::{Init, VarBuilder};
-use potr3d_core::rng::Rng;
+use potr3d_core::rng::{name_hash, Rng};
 use std::collections::HashMap;
 use std::path::Path;
 use std::sync::Mutex;
@@ -16,11 +16,6 @@ use std::sync::Mutex;
 pub const META_CONFIG: &str = "potr3d.config";
 pub const META_FORMAT: &str = "potr3d.weights_format";
 pub const WEIGHTS_FORMAT_VERSION: &str = "1";
-
-fn name_hash(name: &str) -> u64 {
-    // FNV-1a: a stable hash (std's is randomised per process).
-    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
-}
 
 /// A candle var-builder backend that creates every requested tensor from `seed`.
 pub struct SeededInit {

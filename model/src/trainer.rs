@@ -15,7 +15,7 @@ use candle_core::{Device, Tensor};
 use potr3d_augment::{AugmentConfig, Generator, Sequence};
 use potr3d_core::formats::write_atomic;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
-use potr3d_core::rng::Rng;
+use potr3d_core::rng::{name_hash, Rng};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -115,10 +115,6 @@ impl TrainConfig {
         let min = self.lr * self.min_lr_ratio;
         min + 0.5 * (self.lr - min) * (1.0 + (std::f64::consts::PI * p).cos())
     }
-}
-
-fn name_hash(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
 }
 
 /// Splits motions into (train, validation) by a hash of their name: whole files, stable across

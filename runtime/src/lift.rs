@@ -53,12 +53,7 @@ impl Model {
                     .collect();
                 totals.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
                 let keep: std::collections::HashSet<i64> = totals.iter().take(info.n_max).map(|&(_, id)| id).collect();
-                let kept_frames: Vec<_> = tracks
-                    .frames
-                    .iter()
-                    .map(|f| potr3d_core::formats::TrackedFrame { frame: f.frame, people: f.people.iter().filter(|p| keep.contains(&p.id)).cloned().collect() })
-                    .collect();
-                clip = DenseClip::pack(&kept_frames, &timeline, w, k, thr);
+                clip = DenseClip::pack_only(&tracks.frames, &timeline, w, k, thr, &|id| keep.contains(&id));
             }
             if clip.n > info.n_max {
                 let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
