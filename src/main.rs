@@ -1,5 +1,6 @@
 //! The `potr3d` command line: a thin layer over the model, exporter and runtime crates.
 
+mod bench;
 mod data;
 mod eval;
 mod input;
@@ -86,7 +87,7 @@ enum Command {
     Augment(AugmentArgs),
     /// Benchmarks.
     #[command(subcommand)]
-    Bench(BenchCommand),
+    Bench(bench::BenchCommand),
     /// Write the default model config as JSON.
     Config {
         #[arg(long)]
@@ -171,46 +172,6 @@ struct AugmentArgs {
     threads: usize,
 }
 
-#[derive(Subcommand)]
-enum BenchCommand {
-    /// Frames per second of the deployer: COCO results without ids -> tracker -> clips -> tract,
-    /// on one thread (tract runs single-threaded here).
-    Lift {
-        #[arg(long, default_value = "models/potr3d.onnx")]
-        model: PathBuf,
-        /// Frames of the synthetic 30 fps input.
-        #[arg(long, default_value_t = 900)]
-        frames: usize,
-        #[arg(long, default_value_t = 3)]
-        people: usize,
-        #[arg(long, default_value_t = 5)]
-        repeats: usize,
-    },
-    /// Training-step speed of the candle lifter on augmented clips.
-    Train {
-        /// Model config (JSON); the default config when omitted.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long, default_value_t = 16)]
-        batch: usize,
-        #[arg(long, default_value_t = 5)]
-        steps: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
-    /// Clips per second of the data engine (T and N from the augmentation config).
-    Augment {
-        #[arg(long)]
-        data: PathBuf,
-        #[arg(long, default_value_t = 2000)]
-        count: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
-}
-
 #[derive(Args)]
 struct LiftArgs {
     /// Input keypoints: potr3d.tracks2d.v1 JSON, or COCO keypoint results (a JSON list of
@@ -270,9 +231,7 @@ fn main() {
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
         Command::Eval { model, data, protocol, clips, views, seed, out } => eval::run(model, data, protocol, clips, seed, views, out),
-        Command::Bench(BenchCommand::Augment { data, count, seed }) => bench_augment(data, count, seed),
-        Command::Bench(BenchCommand::Lift { model, frames, people, repeats }) => bench_lift(model, frames, people, repeats),
-        Command::Bench(BenchCommand::Train { config, data, batch, steps, seed }) => bench_train(config, data, batch, steps, seed),
+        Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
     };
     if let Err(e) = result {
@@ -438,92 +397,6 @@ fn augment(a: AugmentArgs) -> Result<()> {
     Ok(())
 }
 
-fn bench_augment(data: PathBuf, count: usize, seed: u64) -> Result<()> {
-    if count == 0 {
-        bail!("--count must be positive");
-    }
-    let cfg = potr3d_augment::AugmentConfig { persons_min: 3, ..Default::default() };
-    let motions = data::load_motions(&data, 2)?;
-    let gen = potr3d_augment::Generator::new(cfg.clone(), motions, seed)?;
-    gen.clips(0, 50, 1)?; // warm-up
-    let mut times = vec![];
-    for rep in 0..5 {
-        let t0 = std::time::Instant::now();
-        let clips = gen.clips(1000 + rep * count as u64, count, 1)?;
-        times.push(t0.elapsed().as_secs_f64());
-        std::hint::black_box(clips);
-    }
-    times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
-    println!(
-        "data engine, T={} N={} (all slots filled), one thread: {:.0} clips/s (median of 5 runs of {count} clips; min {:.0}, max {:.0})",
-        cfg.frames,
-        cfg.persons_max,
-        count as f64 / median,
-        count as f64 / times[times.len() - 1],
-        count as f64 / times[0]
-    );
-    Ok(())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64) -> Result<()> {
-    use potr3d_model::train::{train_step_with, AdamW, StepOptions, TrainBatch, TrainableLifter};
-    if batch == 0 || steps == 0 {
-        bail!("--batch and --steps must be positive");
-    }
-    let dev = candle_core::Device::Cpu;
-    let cfg = match &config {
-        Some(p) => Config::from_file(p)?,
-        None => Config::default(),
-    };
-    let aug = potr3d_augment::AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, persons_min: cfg.n_max, ..Default::default() };
-    let gen = potr3d_augment::Generator::new(aug, data::load_motions(&data, 2)?, seed)?;
-    let batches: Vec<TrainBatch> = (0..steps + 1)
-        .map(|s| TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, 2)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from))
-        .collect::<Result<_>>()?;
-    let flops = 3.0 * batch as f64 * cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64;
-    println!("| path | config | batch | forward s | backward s | update s | step s | steps/s | clips/s | GFLOP/s (3 x forward FLOPs) | speed-up |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut naive_step = None;
-    for fused in [false, true] {
-        let model = TrainableLifter::new(&Lifter::random(&cfg, seed, &dev)?, &dev)?;
-        let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
-        let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
-        for (s, b) in batches.iter().enumerate() {
-            let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
-            let t0 = std::time::Instant::now();
-            let st = if fused {
-                train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?
-            } else {
-                train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?
-            };
-            let dt = t0.elapsed().as_secs_f64();
-            if s > 0 {
-                fwd.push(st.forward_s);
-                bwd.push(st.backward_s);
-                upd.push(st.update_s);
-                total.push(dt);
-            }
-        }
-        let step = median(&mut total);
-        let base = *naive_step.get_or_insert(step);
-        println!(
-            "| {} | {} (D={} L={} T={} N={}) | {batch} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.1}x |",
-            if fused { "fused" } else { "naive candle" },
-            cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max,
-            median(&mut fwd), median(&mut bwd), median(&mut upd), step, 1.0 / step, batch as f64 / step, flops / step * 1e-9, base / step
-        );
-    }
-    println!("(medians of {steps} steps after one warm-up step, same batches for both paths; allocator tuned; RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()));
-    Ok(())
-}
-
 fn train_config(path: &Option<PathBuf>) -> Result<potr3d_model::trainer::TrainConfig> {
     use potr3d_model::trainer::TrainConfig;
     let Some(p) = path else { return Ok(TrainConfig::default()) };
@@ -624,41 +497,4 @@ fn demo(model: PathBuf, out: PathBuf) -> Result<()> {
         tracks_out: None,
         render: Some(out.join("demo.gif")),
     })
-}
-
-fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize) -> Result<()> {
-    if frames == 0 || people == 0 || repeats == 0 {
-        bail!("--frames, --people and --repeats must be positive");
-    }
-    let model = Model::load(&model_path)?;
-    let (scene, _) = potr3d_core::synthetic::walking_scene(frames, people, 1.5, 7);
-    let coco = potr3d_core::synthetic::scene_as_coco(&scene, 7);
-    let dir = std::env::temp_dir().join(format!("potr3d-bench-lift-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
-    let path = dir.join("dets.json");
-    std::fs::write(&path, serde_json::to_vec(&coco)?)?;
-    let flags = input::CameraFlags { image_size: Some(potr3d_core::ImageSize { width: 1280.0, height: 720.0 }), focal: Some(1000.0) };
-    let (mut track_s, mut lift_s, mut total_s) = (vec![], vec![], vec![]);
-    for _ in 0..repeats + 1 {
-        let t0 = std::time::Instant::now();
-        let (tracks, _) = input::read_input(&path, &flags, model.info().mask_threshold)?;
-        let t1 = std::time::Instant::now();
-        let poses = model.lift(&tracks, &LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::KeepMostConfident }, &mut |_, _| {})?;
-        let t2 = std::time::Instant::now();
-        std::hint::black_box(poses);
-        track_s.push((t1 - t0).as_secs_f64());
-        lift_s.push((t2 - t1).as_secs_f64());
-        total_s.push((t2 - t0).as_secs_f64());
-    }
-    // Drop the warm-up run.
-    track_s.remove(0);
-    lift_s.remove(0);
-    total_s.remove(0);
-    let (tr, li, to) = (median(&mut track_s), median(&mut lift_s), median(&mut total_s));
-    println!(
-        "deployer, {people} persons, {frames} frames at 30 fps, model {} (T_max {}): {:.0} frames/s end to end ({:.2}x real time); read + track {:.3} s, lift {:.3} s, total {:.3} s (medians of {repeats})",
-        model.info().name, model.info().t_max, frames as f64 / to, frames as f64 / to / 30.0, tr, li, to
-    );
-    std::fs::remove_dir_all(&dir).ok();
-    Ok(())
 }

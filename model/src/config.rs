@@ -34,6 +34,17 @@ pub struct Config {
     /// (4 x 2 fx / w, 7.6 m for fx = 0.95 w) instead of at the camera.
     #[serde(default = "default_root_depth_prior")]
     pub root_depth_prior: f32,
+    /// Ablation switch: with `false` the layers have no IPST block (persons never see each
+    /// other). Shipped models keep it on.
+    #[serde(default = "default_true")]
+    pub ipst: bool,
+    /// Ablation switch: with `false` the layers have no SJTT block (no attention over time).
+    #[serde(default = "default_true")]
+    pub sjtt: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_root_depth_prior() -> f32 {
@@ -58,6 +69,8 @@ impl Default for Config {
             mask_threshold: 0.3,
             layer_norm_eps: 1e-5,
             root_depth_prior: default_root_depth_prior(),
+            ipst: true,
+            sjtt: true,
         }
     }
 }
@@ -141,7 +154,13 @@ impl Config {
         let block_linear = 4 * linear(d, d) + linear(d, h) + linear(h, d);
         // scores and weighted sum: 2 * 2 * S * S * D per sequence.
         let attn = |seqs: u64, s: u64| 4 * seqs * s * s * d;
-        let per_layer = 3 * block_linear + attn(t * n, k) + attn(t, n * k) + attn(n * k, t);
+        let mut per_layer = block_linear + attn(t * n, k);
+        if self.ipst {
+            per_layer += block_linear + attn(t, n * k);
+        }
+        if self.sjtt {
+            per_layer += block_linear + attn(n * k, t);
+        }
         linear(2, d) + self.layers as u64 * per_layer + linear(d, 3)
     }
 }

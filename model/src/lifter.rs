@@ -133,8 +133,9 @@ impl Block {
 #[derive(Debug, Clone)]
 pub struct Layer {
     spst: Block,
-    ipst: Block,
-    sjtt: Block,
+    /// `None` when the config switches the block off (ablations).
+    ipst: Option<Block>,
+    sjtt: Option<Block>,
     joints: usize,
     dim: usize,
 }
@@ -144,8 +145,8 @@ impl Layer {
     pub fn new(cfg: &Config, vb: VarBuilder, drop_path: [f64; 3]) -> Result<Self> {
         Ok(Layer {
             spst: Block::new(cfg, vb.pp("spst"), drop_path[0])?,
-            ipst: Block::new(cfg, vb.pp("ipst"), drop_path[1])?,
-            sjtt: Block::new(cfg, vb.pp("sjtt"), drop_path[2])?,
+            ipst: if cfg.ipst { Some(Block::new(cfg, vb.pp("ipst"), drop_path[1])?) } else { None },
+            sjtt: if cfg.sjtt { Some(Block::new(cfg, vb.pp("sjtt"), drop_path[2])?) } else { None },
             joints: cfg.joints(),
             dim: cfg.dim,
         })
@@ -157,15 +158,25 @@ impl Layer {
         // SPST: attention over K, axis -2 of [B, T, N, K, D].
         let x = self.spst.forward(g, x, None)?;
         // IPST: [B, T, N, K, D] -> [B, T, N*K, D], attention over N*K.
-        let xi = g.reshape(&x, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(d)])?;
-        let xi = self.ipst.forward(g, &xi, Some(person_bias))?;
-        // [B, T, N*K, D] -> [B, T, N, K, D]
-        let x = g.reshape(&xi, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(k), Dim::Fixed(d)])?;
+        let x = match &self.ipst {
+            Some(ipst) => {
+                let xi = g.reshape(&x, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(d)])?;
+                let xi = ipst.forward(g, &xi, Some(person_bias))?;
+                // [B, T, N*K, D] -> [B, T, N, K, D]
+                g.reshape(&xi, &[Dim::Keep, Dim::Keep, Dim::Infer, Dim::Fixed(k), Dim::Fixed(d)])?
+            }
+            None => x,
+        };
         // SJTT: [B, T, N, K, D] -> [B, N, K, T, D], attention over T.
-        let xt = g.transpose(&x, &[0, 2, 3, 1, 4])?;
-        let xt = self.sjtt.forward(g, &xt, None)?;
-        // [B, N, K, T, D] -> [B, T, N, K, D]
-        g.transpose(&xt, &[0, 3, 1, 2, 4])
+        match &self.sjtt {
+            Some(sjtt) => {
+                let xt = g.transpose(&x, &[0, 2, 3, 1, 4])?;
+                let xt = sjtt.forward(g, &xt, None)?;
+                // [B, N, K, T, D] -> [B, T, N, K, D]
+                g.transpose(&xt, &[0, 3, 1, 2, 4])
+            }
+            None => Ok(x),
+        }
     }
 }
 
@@ -241,7 +252,7 @@ impl Lifter {
             o.extend([&l.gamma, &l.beta]);
         }
         for layer in &self.layers {
-            for b in [&layer.spst, &layer.ipst, &layer.sjtt] {
+            for b in [Some(&layer.spst), layer.ipst.as_ref(), layer.sjtt.as_ref()].into_iter().flatten() {
                 ln(&mut out, &b.norm1);
                 for l in [&b.attn.q, &b.attn.k, &b.attn.v, &b.attn.out, &b.mlp.fc1, &b.mlp.fc2] {
                     lin(&mut out, l);

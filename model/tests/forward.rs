@@ -124,3 +124,41 @@ fn shorter_clips_and_person_order() {
         assert!(max_abs_diff(&p(&o1, 0), &p(&o2, 1)) < 1e-4);
     }
 }
+
+/// The ablation switches: without IPST persons are lifted independently of each other, and
+/// without SJTT frames are lifted independently; with the block on, the same change leaks.
+#[test]
+fn ablation_switches_remove_the_mixing_they_name() {
+    let dev = Device::Cpu;
+    let (t, n, k) = (5, 2, 15);
+    let batch = InputBatch::random(1, t, n, k, 21);
+    // Move person 1 in every frame; look at person 0.
+    let mut other_person = batch.clone();
+    for f in 0..t {
+        for j in 0..k {
+            other_person.keypoints[2 * ((f * n + 1) * k + j)] += 120.0;
+        }
+    }
+    // Move every keypoint of frame 4; look at frames 0..4.
+    let mut other_frame = batch.clone();
+    for i in 4 * n * k..5 * n * k {
+        other_frame.keypoints[2 * i + 1] -= 90.0;
+    }
+    let person0 = |v: &[f32]| (0..t).flat_map(|f| v[(f * n) * k * 3..(f * n + 1) * k * 3].to_vec()).collect::<Vec<_>>();
+    let frames0to3 = |v: &[f32]| v[..4 * n * k * 3].to_vec();
+    for (ipst, sjtt) in [(true, true), (false, true), (true, false)] {
+        let cfg = Config { ipst, sjtt, ..tiny() };
+        let model = Lifter::random(&cfg, 13, &dev).unwrap();
+        let (base, _) = model.infer(&batch, &dev).unwrap();
+        let (moved_p, _) = model.infer(&other_person, &dev).unwrap();
+        let (moved_f, _) = model.infer(&other_frame, &dev).unwrap();
+        let across_persons = max_abs_diff(&person0(&base), &person0(&moved_p));
+        let across_frames = max_abs_diff(&frames0to3(&base), &frames0to3(&moved_f));
+        assert_eq!(across_persons == 0.0, !ipst, "ipst={ipst}: person 0 moved by {across_persons}");
+        assert_eq!(across_frames == 0.0, !sjtt, "sjtt={sjtt}: frames 0..4 moved by {across_frames}");
+    }
+    let full = Lifter::random(&tiny(), 1, &dev).unwrap().param_count();
+    let no_ipst = Lifter::random(&Config { ipst: false, ..tiny() }, 1, &dev).unwrap().param_count();
+    assert!(no_ipst < full);
+    assert!(Config { ipst: false, ..tiny() }.flops_per_clip(9, 3) < tiny().flops_per_clip(9, 3));
+}
