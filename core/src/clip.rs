@@ -61,18 +61,34 @@ impl Timeline {
         let (Some(first), Some(last)) = (frames.first(), frames.last()) else {
             return Ok(Timeline { first: 0, slots: vec![] });
         };
-        let span = last.frame - first.frame + 1;
-        if span > MAX_FRAMES as u64 {
+        if last.frame < first.frame || last.frame - first.frame >= MAX_FRAMES as u64 {
             return Err(format!(
-                "frames {} to {} span {span} frames, more than the {MAX_FRAMES} this tool accepts",
+                "frames {} to {} span more than the {MAX_FRAMES} frames this tool accepts (or are not in increasing order)",
                 first.frame, last.frame
             ));
         }
-        let mut slots = vec![None; span as usize];
+        let span = (last.frame - first.frame + 1) as usize;
+        let mut slots = vec![None; span];
         for (i, f) in frames.iter().enumerate() {
-            slots[(f.frame - first.frame) as usize] = Some(i);
+            let at = f.frame.checked_sub(first.frame).map(|d| d as usize).filter(|&d| d < span);
+            match at {
+                Some(d) if frames[..i].last().is_none_or(|p| p.frame < f.frame) => slots[d] = Some(i),
+                _ => return Err(format!("frame {} is out of order or repeated: frames must increase", f.frame)),
+            }
         }
         Ok(Timeline { first: first.frame, slots })
+    }
+}
+
+/// The most values (T x N x K) one packed clip may hold: about 200 MB of keypoints and
+/// confidences. A clip asking for more is refused before anything is allocated.
+pub const MAX_CLIP_VALUES: usize = 1 << 24;
+
+/// Refuses a clip shape whose dense arrays would be absurdly large.
+pub fn check_clip_size(t: usize, n: usize, k: usize) -> Result<(), String> {
+    match t.checked_mul(n).and_then(|v| v.checked_mul(k)) {
+        Some(v) if v <= MAX_CLIP_VALUES => Ok(()),
+        _ => Err(format!("a clip of {t} frames x {n} persons x {k} joints is more than the {MAX_CLIP_VALUES} values this tool packs")),
     }
 }
 
@@ -100,13 +116,7 @@ impl DenseClip {
     /// [`DenseClip::pack`] of the persons for whom `keep(id)` holds.
     pub fn pack_only(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Self {
         let entries = || (window.start..window.start + window.len).filter_map(|t| timeline.slots[t].map(|i| (t, &frames[i])));
-        let mut ids: Vec<i64> = entries()
-            .flat_map(|(_, f)| f.people.iter())
-            .filter(|p| keep(p.id) && p.keypoints.iter().any(|kp| kp.score >= threshold))
-            .map(|p| p.id)
-            .collect();
-        ids.sort_unstable();
-        ids.dedup();
+        let ids = Self::slot_ids(frames, timeline, window, threshold, keep);
         let (t_len, n) = (window.len, ids.len());
         let mut keypoints = vec![0f32; t_len * n * k * 2];
         let mut confidence = vec![0f32; t_len * n * k];
@@ -123,6 +133,20 @@ impl DenseClip {
             }
         }
         DenseClip { t: t_len, n, k, ids, keypoints, confidence }
+    }
+
+    /// The ids [`DenseClip::pack_only`] gives slots to, in slot order, without packing: callers
+    /// check the clip's size with it before anything is allocated.
+    pub fn slot_ids(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Vec<i64> {
+        let mut ids: Vec<i64> = (window.start..window.start + window.len)
+            .filter_map(|t| timeline.slots[t].map(|i| &frames[i]))
+            .flat_map(|f| f.people.iter())
+            .filter(|p| keep(p.id) && p.keypoints.iter().any(|kp| kp.score >= threshold))
+            .map(|p| p.id)
+            .collect();
+        ids.sort_unstable();
+        ids.dedup();
+        ids
     }
 }
 
@@ -159,6 +183,28 @@ mod tests {
         assert_eq!(blend_weight(w, 23, 9), 1.0);
         assert!(blend_weight(w, 36, 9) < 0.2);
         assert!(blend_weight(w, 36, 9) > 0.0);
+    }
+
+    #[test]
+    fn timeline_refuses_overflowing_and_unordered_frames() {
+        let f = |frame| TrackedFrame { frame, people: vec![] };
+        // Regression: `last - first + 1` overflowed for frames 0 and u64::MAX, and a release build
+        // then indexed an empty timeline.
+        let e = Timeline::new(&[f(0), f(u64::MAX)]).unwrap_err();
+        assert!(e.contains("span more than the 1080000 frames"), "{e}");
+        let e = Timeline::new(&[f(0), f(5), f(3), f(9)]).unwrap_err();
+        assert!(e.contains("frame 3 is out of order or repeated"), "{e}");
+        let e = Timeline::new(&[f(0), f(0)]).unwrap_err();
+        assert!(e.contains("frame 0 is out of order or repeated"), "{e}");
+        assert_eq!(Timeline::new(&[f(2), f(4)]).unwrap().slots, vec![Some(0), None, Some(1)]);
+    }
+
+    #[test]
+    fn absurd_clip_sizes_are_refused() {
+        assert!(check_clip_size(27, 3, 15).is_ok());
+        let e = check_clip_size(27, 1 << 20, 15).unwrap_err();
+        assert!(e.contains("27 frames x 1048576 persons x 15 joints is more than"), "{e}");
+        assert!(check_clip_size(usize::MAX, 2, 15).is_err());
     }
 
     #[test]

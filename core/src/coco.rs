@@ -13,7 +13,7 @@
 //! - an optional `track_id` (or `id`) is carried as the identity; `embedding` (a list of numbers)
 //!   as the appearance feature.
 
-use crate::formats::{FormatError, MAX_FRAMES};
+use crate::formats::{FormatError, MAX_FRAMES, MAX_PERSONS_PER_FRAME};
 use crate::skeleton::Keypoint2;
 use serde_json::Value;
 use std::path::Path;
@@ -147,12 +147,16 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
                     .collect::<Result<Vec<f32>, _>>()?,
             ),
         };
-        by_frame.entry(frame).or_default().push(CocoDetection { keypoints, score, bbox, track_id, embedding });
+        let in_frame = by_frame.entry(frame).or_default();
+        if in_frame.len() >= MAX_PERSONS_PER_FRAME {
+            return Err(err(name, &place, format!("frame {frame} has more than the {MAX_PERSONS_PER_FRAME} person detections this tool accepts in one image")));
+        }
+        in_frame.push(CocoDetection { keypoints, score, bbox, track_id, embedding });
     }
     let (Some(&first), Some(&last)) = (by_frame.keys().next(), by_frame.keys().last()) else {
         return Ok((vec![], skipped));
     };
-    if last - first + 1 > MAX_FRAMES as u64 {
+    if last - first >= MAX_FRAMES as u64 {
         return Err(err(name, "image_id", format!("frames {first} to {last} span more than the {MAX_FRAMES} frames this tool accepts")));
     }
     let frames = (first..=last).map(|f| CocoFrame { frame: f, detections: by_frame.remove(&f).unwrap_or_default() }).collect();
@@ -180,6 +184,59 @@ mod tests {
         assert!(frames[1].detections.is_empty()); // frame 4 had only a non-person and a placeholder
         assert_eq!(skipped, CocoSkipped { other_categories: 1, all_zero: 1 });
         assert_eq!(frames[2].detections[0].keypoints[2].x, 12.0);
+    }
+
+    fn refused(text: &str) -> String {
+        let e = coco_from_bytes(text.as_bytes(), "bad.json").unwrap_err().to_string();
+        assert!(e.starts_with("bad.json: "), "{e}");
+        e
+    }
+
+    #[test]
+    fn frame_span_overflow_is_refused() {
+        // Regression (found by review): frames 0 and u64::MAX overflowed `last - first + 1`.
+        let text = format!("[{}, {}]", det("0", 1, 10.0), det("18446744073709551615", 1, 10.0));
+        let e = refused(&text);
+        assert!(e.contains("image_id: frames 0 to 18446744073709551615 span more than the 1080000 frames"), "{e}");
+        // Control: a span just inside the limit is accepted.
+        let text = format!("[{}, {}]", det("0", 1, 10.0), det("9", 1, 10.0));
+        assert_eq!(coco_from_bytes(text.as_bytes(), "ok.json").unwrap().0.len(), 10);
+    }
+
+    #[test]
+    fn too_many_detections_in_one_image_are_refused() {
+        let dets: Vec<String> = (0..=MAX_PERSONS_PER_FRAME).map(|_| det("4", 1, 10.0)).collect();
+        let e = refused(&format!("[{}]", dets.join(",")));
+        assert!(e.contains("[512]: frame 4 has more than the 512 person detections"), "{e}");
+    }
+
+    #[test]
+    fn infinite_coordinates_are_refused() {
+        let e = refused(&format!("[{}]", det("1", 1, 5.0).replacen("5, ", "1e39, ", 1)));
+        assert!(e.contains("[0] keypoint 0: coordinates must be finite, found (inf, 10)"), "{e}");
+    }
+
+    #[test]
+    fn nan_literal_is_refused() {
+        let e = refused(&format!("[{}]", det("1", 1, 5.0).replacen("5, ", "NaN, ", 1)));
+        assert!(e.contains("line 1 column") && e.contains("not JSON"), "{e}");
+    }
+
+    #[test]
+    fn non_utf8_and_empty_and_truncated() {
+        let e = coco_from_bytes(b"[\xff]", "bin.json").unwrap_err().to_string();
+        assert!(e.contains("bin.json: byte 1: the file is not valid UTF-8 text"), "{e}");
+        assert!(refused("").contains("the file is empty"));
+        let text = format!("[{}]", det("1", 1, 5.0));
+        assert!(refused(&text[..text.len() - 7]).contains("EOF"));
+    }
+
+    #[test]
+    fn negative_bbox_and_string_keypoint_are_refused() {
+        let with_bbox = format!("[{}]", det("1", 1, 5.0).replace("\"score\": 0.8", "\"score\": 0.8, \"bbox\": [1, 2, -3, 4]"));
+        assert!(refused(&with_bbox).contains("[0]: bbox width and height must not be negative"));
+        let text = format!("[{}]", det("1", 1, 5.0).replacen("5, ", "\"5\", ", 1));
+        assert!(refused(&text).contains("[0] keypoints[0]: must be a number"));
     }
 
     #[test]

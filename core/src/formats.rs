@@ -14,6 +14,11 @@ pub const POSES3D_FORMAT: &str = "potr3d.poses3d.v1";
 /// refused before anything is allocated for them.
 pub const MAX_FRAMES: usize = 1_080_000;
 
+/// The most persons one frame may hold (tracks2d) or detections one image may hold (COCO).
+/// More is refused, so that no clip's T x N x K arrays (and no tracker's N x N matrices) can be
+/// sized from a count the file merely claims.
+pub const MAX_PERSONS_PER_FRAME: usize = 512;
+
 #[derive(Debug, thiserror::Error)]
 #[error("{source_name}: {place}: {problem}")]
 pub struct FormatError {
@@ -130,6 +135,14 @@ impl Tracks2d {
         if file.frames.len() > MAX_FRAMES {
             return Err(err(name, "frames", format!("{} frames is more than the {MAX_FRAMES} this tool accepts", file.frames.len())));
         }
+        if file.frames.is_empty() {
+            return Err(err(name, "frames", "the file has no frames"));
+        }
+        if let (Some(a), Some(b)) = (file.frames.first(), file.frames.last()) {
+            if b.frame >= a.frame && b.frame - a.frame >= MAX_FRAMES as u64 {
+                return Err(err(name, "frames", format!("frames {} to {} span more than the {MAX_FRAMES} frames this tool accepts", a.frame, b.frame)));
+            }
+        }
         let want = file.layout.keypoint_count();
         let mut frames = Vec::with_capacity(file.frames.len());
         let mut previous: Option<u64> = None;
@@ -143,6 +156,9 @@ impl Tracks2d {
                 }
             }
             previous = Some(f.frame);
+            if f.people.len() > MAX_PERSONS_PER_FRAME {
+                return Err(err(name, format!("frames[{fi}] (frame {})", f.frame), format!("{} persons, more than the {MAX_PERSONS_PER_FRAME} this tool accepts in one frame", f.people.len())));
+            }
             let mut people = Vec::with_capacity(f.people.len());
             for (pi, p) in f.people.into_iter().enumerate() {
                 let place = format!("frames[{fi}] (frame {}) people[{pi}] (id {})", f.frame, p.id);
@@ -172,6 +188,9 @@ impl Tracks2d {
                 people.push(TrackedPerson { id: p.id, keypoints });
             }
             frames.push(TrackedFrame { frame: f.frame, people });
+        }
+        if frames.iter().all(|f| f.people.is_empty()) {
+            return Err(err(name, "frames", format!("no person in any of the {} frames: nothing to lift", frames.len())));
         }
         Ok(Tracks2d { image, camera, camera_defaulted, fps, frames })
     }
@@ -275,12 +294,22 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let file_name = path
         .file_name()
         .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "output path has no file name"))?;
-    let tmp = dir.join(format!(".{}.tmp-{}", file_name.to_string_lossy(), std::process::id()));
+    // Unique per process and per call, so two writers (threads or processes) never share one.
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let tmp = dir.join(format!(".{}.tmp-{}-{n}", file_name.to_string_lossy(), std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
+        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).open(&tmp)?;
         f.write_all(bytes)?;
         f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        // Make the rename itself durable (best effort: not every platform opens folders).
+        #[cfg(unix)]
+        if let Ok(d) = std::fs::File::open(&dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -330,6 +359,133 @@ mod tests {
         }
         let e = Tracks2d::from_bytes(&[0xff, 0xfe, b'{'], "bin.json", 0.3).unwrap_err().to_string();
         assert!(e.contains("not valid UTF-8"), "{e}");
+    }
+
+    /// The error for `text`, checked to name the file.
+    fn refused(text: &str) -> String {
+        let e = Tracks2d::from_bytes(text.as_bytes(), "bad.json", 0.3).unwrap_err().to_string();
+        assert!(e.starts_with("bad.json: "), "{e}");
+        e
+    }
+
+    fn one_frame_with(person: &str) -> String {
+        file(&format!("{{\"frame\":0,\"people\":[{person}]}}"))
+    }
+
+    #[test]
+    fn valid_file_control() {
+        // The file every case below breaks in one place.
+        assert!(Tracks2d::from_bytes(one_frame_with(&body15_person(1, 0.5)).as_bytes(), "ok.json", 0.3).is_ok());
+    }
+
+    #[test]
+    fn nan_literal_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, 0.5).replacen("100", "NaN", 1)));
+        assert!(e.contains("line 1 column") && e.contains("not a potr3d.tracks2d.v1 file"), "{e}");
+    }
+
+    #[test]
+    fn infinite_coordinate_is_refused() {
+        // 1e39 does not fit an f32: it would become infinity.
+        let e = refused(&one_frame_with(&body15_person(1, 0.5).replacen("100", "1e39", 1)));
+        assert!(e.contains("people[0] (id 1) keypoints[0]: coordinates must be finite, found (inf, 200)"), "{e}");
+    }
+
+    #[test]
+    fn negative_score_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, -0.1)));
+        assert!(e.contains("keypoints[0]: score must be in [0, 1], found -0.1"), "{e}");
+    }
+
+    #[test]
+    fn unknown_layout_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, 0.5)).replace("body15", "mpii16"));
+        assert!(e.contains("unknown variant `mpii16`"), "{e}");
+    }
+
+    #[test]
+    fn coco17_with_body15_count_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, 0.5)).replace("\"body15\"", "\"coco17\""));
+        assert!(e.contains("15 keypoints, but layout Coco17 has 17"), "{e}");
+    }
+
+    #[test]
+    fn whitespace_only_file_is_empty() {
+        assert!(refused(" \n\t ").contains("file: the file is empty"));
+    }
+
+    #[test]
+    fn truncated_file_names_the_line() {
+        let text = one_frame_with(&body15_person(1, 0.5));
+        let e = refused(&text[..text.len() / 2]);
+        assert!(e.contains("line 1 column") && e.contains("EOF"), "{e}");
+    }
+
+    #[test]
+    fn no_frames_is_refused() {
+        assert!(refused(&file("")).contains("frames: the file has no frames"));
+    }
+
+    #[test]
+    fn zero_persons_is_refused() {
+        let e = refused(&file("{\"frame\":0,\"people\":[]},{\"frame\":1,\"people\":[]}"));
+        assert!(e.contains("frames: no person in any of the 2 frames"), "{e}");
+    }
+
+    #[test]
+    fn zero_height_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, 0.5)).replace("480", "0"));
+        assert!(e.contains("image.height: must be a size in pixels between 1 and 100000, found 0"), "{e}");
+    }
+
+    #[test]
+    fn absurd_frame_span_is_refused_before_allocation() {
+        // Two frames 10^19 apart: a dense timeline would need exabytes.
+        let text = file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":18446744073709551615,\"people\":[]}}", body15_person(1, 0.5)));
+        let e = refused(&text);
+        assert!(e.contains("frames: frames 0 to 18446744073709551615 span more than the 1080000 frames"), "{e}");
+    }
+
+    #[test]
+    fn too_many_persons_in_one_frame_is_refused() {
+        let people: Vec<String> = (0..=MAX_PERSONS_PER_FRAME as i64).map(|i| body15_person(i, 0.5)).collect();
+        let e = refused(&one_frame_with(&people.join(",")));
+        assert!(e.contains("frames[0] (frame 0): 513 persons, more than the 512"), "{e}");
+    }
+
+    #[test]
+    fn wrong_format_name_is_refused() {
+        let e = refused(&one_frame_with(&body15_person(1, 0.5)).replace("potr3d.tracks2d.v1", "potr3d.tracks2d.v9"));
+        assert!(e.contains("format: expected \"potr3d.tracks2d.v1\", found \"potr3d.tracks2d.v9\""), "{e}");
+    }
+
+    #[test]
+    fn atomic_write_never_shows_a_partial_file() {
+        // A writer thread replaces the file again and again while a reader reads it: every read
+        // sees one whole version, never a mix or a truncation.
+        let dir = std::env::temp_dir().join(format!("potr3d-core-atomic-race-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("out.bin");
+        let (a, b) = (vec![b'a'; 1 << 20], vec![b'b'; 1 << 19]);
+        write_atomic(&p, &a).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let writer = {
+            let (p, a, b, stop) = (p.clone(), a.clone(), b.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let mut i = 0;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) && i < 200 {
+                    write_atomic(&p, if i % 2 == 0 { &b } else { &a }).unwrap();
+                    i += 1;
+                }
+            })
+        };
+        for _ in 0..200 {
+            let got = std::fs::read(&p).unwrap();
+            assert!(got == a || got == b, "a partial file of {} bytes", got.len());
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        writer.join().unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
