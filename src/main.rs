@@ -304,7 +304,8 @@ fn lift(a: LiftArgs) -> Result<()> {
     let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap, too_many }, &mut |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
-    })?;
+    })
+    .with_context(|| a.input.display().to_string())?;
     bar.finish_and_clear();
     let json = serde_json::to_vec(&poses).context("serialising the poses")?;
     write_atomic(&a.out, &json).with_context(|| format!("{}: cannot write", a.out.display()))?;

@@ -56,6 +56,12 @@ pub struct Model {
     path: String,
 }
 
+/// The largest model file this runtime reads (checked before reading it).
+pub const MAX_MODEL_BYTES: u64 = 2 << 30;
+
+/// The most elements one initializer may declare (1 GiB of f32).
+const MAX_TENSOR_ELEMENTS: u64 = 1 << 28;
+
 /// The ops (default domain) that potr3d's exporter emits; a file with any other op was not
 /// made by it and is refused, naming the op.
 const KNOWN_OPS: &[&str] = &[
@@ -74,32 +80,65 @@ impl Model {
     pub fn load(path: &Path) -> Result<Model> {
         let name = path.display().to_string();
         let bad = |problem: String| RuntimeError::Model { path: name.clone(), problem };
+        let len = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?.len();
+        if len > MAX_MODEL_BYTES {
+            return Err(bad(format!("{len} bytes, more than the {MAX_MODEL_BYTES} this runtime accepts")));
+        }
         let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let folder = match path.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => std::path::PathBuf::from("."),
+        };
+        Self::from_bytes(&bytes, &name, Some(&folder))
+    }
+
+    /// [`Model::load`] from the bytes of a model file; `name` names it in errors. External data
+    /// is read from `folder` (and must stay inside it); with `folder` `None` a model with
+    /// external data is refused.
+    pub fn from_bytes(bytes: &[u8], name: &str, folder: Option<&Path>) -> Result<Model> {
+        let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
+        let (proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
+        let folder = folder.map(|p| p.display().to_string());
+        // tract is third-party code fed with a file from elsewhere: a panic inside it becomes an
+        // error naming the file rather than a crash.
+        let translated = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> std::result::Result<_, String> {
+            let onnx = tract_onnx::onnx();
+            let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
+            if !parsed.unresolved_inputs.is_empty() {
+                return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
+            }
+            parsed
+                .model
+                .into_optimized()
+                .and_then(|m| m.into_runnable())
+                .map_err(|e| format!("cannot optimize the graph: {e:#}"))
+        }));
+        let plan = match translated {
+            Ok(r) => r.map_err(bad)?,
+            Err(_) => return Err(bad("the ONNX translator failed on this file (corrupted or not made by potr3d?)".into())),
+        };
+        Ok(Model { info, plan, path: name.to_string() })
+    }
+
+    /// Every check [`Model::from_bytes`] makes before handing the graph to tract: the protobuf
+    /// parses, the metadata is a potr3d model's, every op and the opset are ones the exporter
+    /// emits, initializer shapes agree with their data, and external data (refused unless
+    /// `allow_external`) stays inside the model's folder.
+    pub fn check_bytes(bytes: &[u8], name: &str, allow_external: bool) -> Result<(pb::ModelProto, ModelInfo)> {
+        let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
         if bytes.is_empty() {
             return Err(bad("the file is empty".into()));
         }
-        let proto = pb::ModelProto::decode(bytes.as_slice()).map_err(|e| bad(format!("not a valid ONNX file (truncated or corrupted?): {e}")))?;
-        let info = Self::describe_proto(&proto, &bytes).map_err(&bad)?;
+        if bytes.len() as u64 > MAX_MODEL_BYTES {
+            return Err(bad(format!("{} bytes, more than the {MAX_MODEL_BYTES} this runtime accepts", bytes.len())));
+        }
+        let proto = pb::ModelProto::decode(bytes).map_err(|e| bad(format!("not a valid ONNX file (truncated or corrupted?): {e}")))?;
+        let info = Self::describe_proto(&proto, bytes).map_err(&bad)?;
         let graph = proto.graph.as_ref().ok_or_else(|| bad("the file has no graph".into()))?;
         for init in &graph.initializer {
-            for e in &init.external_data {
-                if e.key == "location" && !is_inside_folder(&e.value) {
-                    return Err(bad(format!("initializer {} points its external data at {:?}, outside the model's folder", init.name, e.value)));
-                }
-            }
+            check_initializer(init, allow_external).map_err(&bad)?;
         }
-        let folder = path.parent().map(|p| p.display().to_string());
-        let onnx = tract_onnx::onnx();
-        let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| bad(format!("cannot translate the graph: {e:#}")))?;
-        if !parsed.unresolved_inputs.is_empty() {
-            return Err(bad(format!("unresolved inputs: {:?}", parsed.unresolved_inputs)));
-        }
-        let plan = parsed
-            .model
-            .into_optimized()
-            .and_then(|m| m.into_runnable())
-            .map_err(|e| bad(format!("cannot optimize the graph: {e:#}")))?;
-        Ok(Model { info, plan, path: name })
+        Ok((proto, info))
     }
 
     fn describe_proto(proto: &pb::ModelProto, bytes: &[u8]) -> std::result::Result<ModelInfo, String> {
@@ -200,6 +239,51 @@ impl Model {
         };
         Ok((take(0)?, take(1)?))
     }
+}
+
+/// An initializer's dims must be non-negative, not absurd, and agree with the data it carries, so
+/// that nothing is allocated from a size the file merely claims.
+fn check_initializer(init: &pb::TensorProto, allow_external: bool) -> std::result::Result<(), String> {
+    let mut count: u64 = 1;
+    for &d in &init.dims {
+        let d = u64::try_from(d).map_err(|_| format!("initializer {} has a negative dimension {d}", init.name))?;
+        count = count.checked_mul(d).filter(|&c| c <= MAX_TENSOR_ELEMENTS).ok_or_else(|| {
+            format!("initializer {} declares dims {:?}, more than the {MAX_TENSOR_ELEMENTS} elements this runtime accepts", init.name, init.dims)
+        })?;
+    }
+    if !init.external_data.is_empty() || init.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
+        if !allow_external {
+            return Err(format!("initializer {} keeps its data outside the file, and no folder was given to read it from", init.name));
+        }
+        let location = init.external_data.iter().find(|e| e.key == "location").map(|e| e.value.as_str()).unwrap_or("");
+        if !is_inside_folder(location) {
+            return Err(format!("initializer {} points its external data at {location:?}, outside the model's folder", init.name));
+        }
+        return Ok(());
+    }
+    let elem_bytes: u64 = match pb::tensor_proto::DataType::try_from(init.data_type) {
+        Ok(pb::tensor_proto::DataType::Float | pb::tensor_proto::DataType::Int32) => 4,
+        Ok(pb::tensor_proto::DataType::Int64 | pb::tensor_proto::DataType::Double) => 8,
+        Ok(pb::tensor_proto::DataType::Bool | pb::tensor_proto::DataType::Int8 | pb::tensor_proto::DataType::Uint8) => 1,
+        _ => return Err(format!("initializer {} has data type {}, which potr3d does not export", init.name, init.data_type)),
+    };
+    let held = if !init.raw_data.is_empty() {
+        if init.raw_data.len() as u64 != count * elem_bytes {
+            return Err(format!(
+                "initializer {} declares dims {:?} ({count} values) but holds {} bytes of data (truncated or corrupted?)",
+                init.name,
+                init.dims,
+                init.raw_data.len()
+            ));
+        }
+        return Ok(());
+    } else {
+        (init.float_data.len() + init.int32_data.len() + init.int64_data.len() + init.double_data.len() + init.uint64_data.len()) as u64
+    };
+    if held != count {
+        return Err(format!("initializer {} declares dims {:?} ({count} values) but holds {held} (truncated or corrupted?)", init.name, init.dims));
+    }
+    Ok(())
 }
 
 /// A relative path with no `..`, no root and no prefix: it cannot leave the model's folder.

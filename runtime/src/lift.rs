@@ -3,7 +3,7 @@
 
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
-use potr3d_core::clip::{blend_weight, has_valid_keypoint, plan_clips, DenseClip, Timeline};
+use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, DenseClip, Timeline};
 use potr3d_core::formats::{CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, Tracks2d, POSES3D_AXES, POSES3D_FORMAT, POSES3D_UNITS};
 use std::collections::HashMap;
 
@@ -40,6 +40,13 @@ impl Model {
         // (timeline index, person id) -> (weighted sum of joints, total weight)
         let mut acc: HashMap<(usize, i64), (Vec<f32>, f32)> = HashMap::new();
         for (wi, &w) in windows.iter().enumerate() {
+            // Sizes are checked before anything is packed: a crowd is refused (or cut) without
+            // allocating its T x N x K arrays.
+            let ids = DenseClip::slot_ids(&tracks.frames, &timeline, w, thr, &|_| true);
+            if ids.len() > info.n_max && opts.too_many == TooManyPersons::Refuse {
+                return Err(too_many_error(&timeline, w, &ids, info.n_max));
+            }
+            check_clip_size(w.len, ids.len(), k).map_err(RuntimeError::Input)?;
             let mut clip = DenseClip::pack(&tracks.frames, &timeline, w, k, thr);
             if clip.n > info.n_max && opts.too_many == TooManyPersons::KeepMostConfident {
                 let mut totals: Vec<(f32, i64)> = clip
@@ -56,11 +63,7 @@ impl Model {
                 clip = DenseClip::pack_only(&tracks.frames, &timeline, w, k, thr, &|id| keep.contains(&id));
             }
             if clip.n > info.n_max {
-                let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
-                return Err(RuntimeError::Input(format!(
-                    "frames {a} to {b} hold {} persons (ids {:?}); the model takes at most {}",
-                    clip.n, clip.ids, info.n_max
-                )));
+                return Err(too_many_error(&timeline, w, &clip.ids, info.n_max));
             }
             if clip.n > 0 {
                 let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
@@ -127,4 +130,10 @@ impl Model {
             frames,
         })
     }
+}
+
+fn too_many_error(timeline: &Timeline, w: potr3d_core::clip::ClipWindow, ids: &[i64], n_max: usize) -> RuntimeError {
+    let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
+    let shown = if ids.len() > 16 { format!("{:?} and {} more", &ids[..16], ids.len() - 16) } else { format!("{ids:?}") };
+    RuntimeError::Input(format!("frames {a} to {b} hold {} persons (ids {shown}); the model takes at most {n_max}", ids.len()))
 }
