@@ -12,61 +12,9 @@ use std::time::{Duration, Instant};
 
 const STEPS: u64 = 400;
 
-/// A BVH file of the CMU MotionBuilder rig (the joint names `Rig::detect` knows) walking and
-/// turning; `seed` varies speed and turn.
-fn bvh_text(seed: usize) -> String {
-    // (name, parent, offset, channels), parents first; "X/End" is the End Site of X.
-    let nodes: [(&str, Option<&str>, [f32; 3], &str); 16] = [
-        ("Hips", None, [0.0, 0.0, 0.0], "6 Xposition Yposition Zposition Zrotation Yrotation Xrotation"),
-        ("LeftUpLeg", Some("Hips"), [1.0, -2.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("LeftLeg", Some("LeftUpLeg"), [0.0, -7.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("LeftFoot", Some("LeftLeg"), [0.0, -7.0, 0.0], "0"),
-        ("RightUpLeg", Some("Hips"), [-1.0, -2.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("RightLeg", Some("RightUpLeg"), [0.0, -7.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("RightFoot", Some("RightLeg"), [0.0, -7.0, 0.0], "0"),
-        ("Chest", Some("Hips"), [0.0, 4.0, 0.0], "0"),
-        ("Head", Some("Chest"), [0.0, 4.0, 0.0], "0"),
-        ("Head/End", Some("Head"), [0.0, 2.0, 0.0], ""),
-        ("LeftArm", Some("Chest"), [3.0, 2.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("LeftForeArm", Some("LeftArm"), [4.0, 0.0, 0.0], "0"),
-        ("LeftHand", Some("LeftForeArm"), [3.0, 0.0, 0.0], "0"),
-        ("RightArm", Some("Chest"), [-3.0, 2.0, 0.0], "3 Zrotation Yrotation Xrotation"),
-        ("RightForeArm", Some("RightArm"), [-4.0, 0.0, 0.0], "0"),
-        ("RightHand", Some("RightForeArm"), [-3.0, 0.0, 0.0], "0"),
-    ];
-    fn write(nodes: &[(&str, Option<&str>, [f32; 3], &str)], at: usize, depth: usize, out: &mut String) {
-        let (name, _, off, ch) = nodes[at];
-        let pad = "  ".repeat(depth);
-        let head = if name.ends_with("/End") { "End Site".to_string() } else if depth == 0 { format!("ROOT {name}") } else { format!("JOINT {name}") };
-        out.push_str(&format!("{pad}{head}\n{pad}{{\n{pad}  OFFSET {} {} {}\n", off[0], off[1], off[2]));
-        if !name.ends_with("/End") {
-            out.push_str(&format!("{pad}  CHANNELS {ch}\n"));
-        }
-        for (i, n) in nodes.iter().enumerate() {
-            if n.1 == Some(name) {
-                write(nodes, i, depth + 1, out);
-            }
-        }
-        out.push_str(&format!("{pad}}}\n"));
-    }
-    let mut text = String::from("HIERARCHY\n");
-    write(&nodes, 0, 0, &mut text);
-    let frames = 61;
-    text.push_str(&format!("MOTION\nFrames: {frames}\nFrame Time: 0.0333333\n"));
-    let speed = 0.5 + 0.05 * seed as f32;
-    for f in 0..frames {
-        let t = f as f32 / 30.0;
-        let swing = 30.0 * (6.0 * speed * t).sin();
-        // Root: position (x forward, y height 17 units, z), rotation Z Y X; then per joint Z Y X.
-        let mut v = vec![t * speed * 20.0, 17.0, 0.0, 0.0, seed as f32 * 20.0 + 10.0 * t, 0.0];
-        v.extend([0.0, 0.0, swing, 0.0, 0.0, swing.abs() * 0.5]); // left hip, knee
-        v.extend([0.0, 0.0, -swing, 0.0, 0.0, swing.abs() * 0.5]); // right hip, knee
-        v.extend([70.0, 0.0, -swing * 0.5, -70.0, 0.0, swing * 0.5]); // arms
-        text.push_str(&v.iter().map(|x| format!("{x:.3}")).collect::<Vec<_>>().join(" "));
-        text.push('\n');
-    }
-    text
-}
+#[path = "support/bvh.rs"]
+mod bvh;
+use bvh::bvh_text;
 
 fn config() -> TrainConfig {
     TrainConfig {
@@ -170,5 +118,39 @@ fn sigkill_at_random_moments_never_loses_the_last_checkpoint() {
         assert!(["last.ckpt.safetensors", "best.safetensors", "train.json", "log.jsonl", "loss.png"].contains(&n.as_str()), "unexpected {n}");
     }
     let _: TrainConfig = serde_json::from_slice(&std::fs::read(run.join("train.json")).unwrap()).unwrap();
+    std::fs::remove_dir_all(&base).ok();
+}
+
+#[test]
+fn a_corrupted_checkpoint_is_refused_on_resume() {
+    let base = std::env::temp_dir().join(format!("potr3d-kill-corrupt-{}", std::process::id()));
+    let (data, run) = (base.join("data"), base.join("run"));
+    std::fs::create_dir_all(&data).unwrap();
+    for i in 0..12 {
+        std::fs::write(data.join(format!("walk_{i:02}.bvh")), bvh_text(i)).unwrap();
+    }
+    let cfg_path = base.join("train.json");
+    std::fs::write(&cfg_path, serde_json::to_vec_pretty(&config()).unwrap()).unwrap();
+    let out = train(&cfg_path, &data, &run).args(["--max-steps-now", "2"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ckpt = run.join("last.ckpt.safetensors");
+    let bytes = std::fs::read(&ckpt).unwrap();
+    // Truncated (as a non-atomic writer killed mid-write would leave it): refused, named.
+    std::fs::write(&ckpt, &bytes[..bytes.len() / 2]).unwrap();
+    let out = train(&cfg_path, &data, &run).args(["--max-steps-now", "1"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("last.ckpt.safetensors: not a checkpoint: incomplete metadata"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    // Garbage: refused as not a checkpoint.
+    std::fs::write(&ckpt, b"\x10\x00\x00\x00\x00\x00\x00\x00not json at all!").unwrap();
+    let out = train(&cfg_path, &data, &run).args(["--max-steps-now", "1"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("last.ckpt.safetensors: not a checkpoint"), "{err}");
+    // Control: the intact checkpoint resumes.
+    std::fs::write(&ckpt, &bytes).unwrap();
+    let out = train(&cfg_path, &data, &run).args(["--max-steps-now", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     std::fs::remove_dir_all(&base).ok();
 }

@@ -4,6 +4,9 @@
 //!
 //! Everything is made here (a tiny random model, `potr3d sample`): nothing needs ../shared.
 
+#[path = "support/bvh.rs"]
+mod bvh;
+
 use potr3d_runtime::Model;
 use prost::Message;
 use std::path::{Path, PathBuf};
@@ -537,4 +540,63 @@ fn bad_config_files_are_refused() {
     fails(&potr3d(&["export", "--config", s(&cfg), "--init", "random", "--out", s(&out)]), 1, "heads");
     assert!(!out.exists());
     std::fs::remove_dir_all(&dir).ok();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Motion capture (BVH) folders at the CLI (the reader's own cases are in mocap/src/bvh.rs)
+
+fn augment_refuses(case: &str, files: &[(&str, &[u8])], want: &str) {
+    let dir = scratch(case);
+    let data = dir.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    for (name, bytes) in files {
+        std::fs::write(data.join(name), bytes).unwrap();
+    }
+    let preview = dir.join("preview.png");
+    std::fs::write(&preview, b"previous preview").unwrap();
+    fails(&potr3d(&["augment", "--data", s(&data), "--count", "1", "--preview", s(&preview)]), 1, want);
+    assert_eq!(std::fs::read(&preview).unwrap(), b"previous preview");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bvh_control_augments() {
+    let dir = scratch("bvh-control");
+    let data = dir.join("data");
+    std::fs::create_dir_all(&data).unwrap();
+    for i in 0..2 {
+        std::fs::write(data.join(format!("w{i}.bvh")), bvh::bvh_text(i)).unwrap();
+    }
+    ok(&potr3d(&["augment", "--data", s(&data), "--count", "1", "--preview", s(&dir.join("p.png"))]));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bvh_truncated_file_names_file_and_line() {
+    let text = bvh::bvh_text(1);
+    let cut = &text.as_bytes()[..text.len() - 300];
+    augment_refuses("bvh-cut", &[("a.bvh", bvh::bvh_text(0).as_bytes()), ("cut.bvh", cut)], "cut.bvh:");
+}
+
+#[test]
+fn bvh_nan_value_names_file_and_line() {
+    let text = bvh::bvh_text(1).replacen("17.000", "nan", 3);
+    augment_refuses("bvh-nan", &[("nan.bvh", text.as_bytes())], "bad number `nan`");
+}
+
+#[test]
+fn bvh_unknown_rig_is_refused() {
+    let text = bvh::bvh_text(1).replace("LeftUpLeg", "Thigh_L");
+    augment_refuses("bvh-rig", &[("rig.bvh", text.as_bytes())], "rig.bvh");
+}
+
+#[test]
+fn bvh_empty_and_binary_files_are_refused() {
+    augment_refuses("bvh-empty", &[("empty.bvh", b"")], "empty.bvh");
+    augment_refuses("bvh-binary", &[("bin.bvh", &[0u8, 159, 146, 150, 0xff, 0xfe, 7, 8])], "bin.bvh");
+}
+
+#[test]
+fn bvh_folder_without_motion_is_refused() {
+    augment_refuses("bvh-none", &[("notes.txt", b"no motion here")], "no .bvh files found");
 }
