@@ -37,6 +37,12 @@ pub enum BenchCommand {
         steps: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Threads for candle's matmuls and the data engine.
+        #[arg(long, default_value_t = 1)]
+        threads: usize,
+        /// Internal: time only this path ("naive" or "fused") and print JSON.
+        #[arg(long, hide = true)]
+        only: Option<String>,
     },
     /// Clips per second of the data engine (T and N from the augmentation config).
     Augment {
@@ -53,7 +59,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Augment { data, count, seed } => bench_augment(data, count, seed),
         BenchCommand::Lift { model, frames, people, repeats } => bench_lift(model, frames, people, repeats),
-        BenchCommand::Train { config, data, batch, steps, seed } => bench_train(config, data, batch, steps, seed),
+        BenchCommand::Train { config, data, batch, steps, seed, threads, only } => bench_train(config, data, batch, steps, seed, threads, only),
     }
 }
 
@@ -90,11 +96,66 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64) -> Result<()> {
-    use potr3d_model::train::{train_step_with, AdamW, StepOptions, TrainBatch, TrainableLifter};
-    if batch == 0 || steps == 0 {
-        bail!("--batch and --steps must be positive");
+/// One training path's medians over the timed steps.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct StepTimes {
+    forward: f64,
+    backward: f64,
+    update: f64,
+    step: f64,
+}
+
+/// Times `steps` training steps of one path (after one warm-up step) on the same seeded batches.
+fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], fused: bool, seed: u64) -> Result<StepTimes> {
+    use potr3d_model::train::{train_step_with, AdamW, StepOptions, TrainableLifter};
+    let dev = candle_core::Device::Cpu;
+    let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
+    let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
+    let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
+    let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
+    for (s, b) in batches.iter().enumerate() {
+        let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
+        let t0 = std::time::Instant::now();
+        let st = if fused {
+            train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?
+        } else {
+            train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?
+        };
+        let dt = t0.elapsed().as_secs_f64();
+        if s > 0 {
+            fwd.push(st.forward_s);
+            bwd.push(st.backward_s);
+            upd.push(st.update_s);
+            total.push(dt);
+        }
     }
+    Ok(StepTimes { forward: median(&mut fwd), backward: median(&mut bwd), update: median(&mut upd), step: median(&mut total) })
+}
+
+/// GFLOP/s of a 1024^3 f32 matmul through candle (the gemm crate), median of 10.
+fn candle_matmul_peak() -> Result<f64> {
+    let n = 1024;
+    let a = candle_core::Tensor::randn(0f32, 1.0, (n, n), &candle_core::Device::Cpu)?;
+    a.matmul(&a)?;
+    let mut t = vec![];
+    for _ in 0..10 {
+        let t0 = std::time::Instant::now();
+        std::hint::black_box(a.matmul(&a)?);
+        t.push(t0.elapsed().as_secs_f64());
+    }
+    Ok(2.0 * (n * n * n) as f64 / median(&mut t) * 1e-9)
+}
+
+/// `potr3d bench train`: the naive candle path with glibc's default allocator (timed in a child
+/// process, since the allocator is tuned at start-up), the naive path with the tuned allocator,
+/// and the fused path, on the same batches, with `threads` threads for candle's matmuls.
+fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64, threads: usize, only: Option<String>) -> Result<()> {
+    use potr3d_model::train::TrainBatch;
+    if batch == 0 || steps == 0 || threads == 0 {
+        bail!("--batch, --steps and --threads must be positive");
+    }
+    // candle's CPU matmul reads this at every call.
+    std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
     let dev = candle_core::Device::Cpu;
     let cfg = match &config {
         Some(p) => Config::from_file(p)?,
@@ -103,43 +164,44 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
     let aug = potr3d_augment::AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, persons_min: cfg.n_max, ..Default::default() };
     let gen = potr3d_augment::Generator::new(aug, data::load_motions(&data, 2)?, seed)?;
     let batches: Vec<TrainBatch> = (0..steps + 1)
-        .map(|s| TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, 2)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from))
+        .map(|s| TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, threads)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from))
         .collect::<Result<_>>()?;
+    if let Some(path) = only {
+        // Child mode: one path, its medians as JSON on stdout.
+        let times = time_path(&cfg, &batches, path == "fused", seed)?;
+        println!("{}", serde_json::to_string(&times)?);
+        return Ok(());
+    }
+    let mut child = std::process::Command::new(std::env::current_exe()?);
+    child.args(["bench", "train", "--data"]).arg(&data).args(["--batch", &batch.to_string(), "--steps", &steps.to_string(), "--seed", &seed.to_string()]);
+    child.args(["--threads", &threads.to_string(), "--only", "naive"]).env("POTR3D_DEFAULT_ALLOCATOR", "1");
+    if let Some(p) = &config {
+        child.arg("--config").arg(p);
+    }
+    let out = child.output()?;
+    if !out.status.success() {
+        bail!("the default-allocator run failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let baseline: StepTimes = serde_json::from_slice(&out.stdout)?;
+    let rows = [
+        ("naive candle, glibc default allocator", baseline),
+        ("naive candle, tuned allocator", time_path(&cfg, &batches, false, seed)?),
+        ("fused ops + tuned allocator", time_path(&cfg, &batches, true, seed)?),
+    ];
+    let peak = candle_matmul_peak()?;
     let flops = 3.0 * batch as f64 * cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64;
-    println!("| path | config | batch | forward s | backward s | update s | step s | steps/s | clips/s | GFLOP/s (3 x forward FLOPs) | speed-up |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
-    let mut naive_step = None;
-    for fused in [false, true] {
-        let model = TrainableLifter::new(&Lifter::random(&cfg, seed, &dev)?, &dev)?;
-        let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
-        let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
-        for (s, b) in batches.iter().enumerate() {
-            let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
-            let t0 = std::time::Instant::now();
-            let st = if fused {
-                train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?
-            } else {
-                train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?
-            };
-            let dt = t0.elapsed().as_secs_f64();
-            if s > 0 {
-                fwd.push(st.forward_s);
-                bwd.push(st.backward_s);
-                upd.push(st.update_s);
-                total.push(dt);
-            }
-        }
-        let step = median(&mut total);
-        let base = *naive_step.get_or_insert(step);
+    println!("{} (D={} L={} T={} N={}), batch {batch}, {threads} thread(s); candle matmul peak {peak:.1} GFLOP/s (1024^3 f32, same threads)\n", cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max);
+    println!("| path | forward s | backward s | update s | step s | steps/s | clips/s | GFLOP/s (3 x forward FLOPs) | of matmul peak | speed-up |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let base = rows[0].1.step;
+    for (name, t) in &rows {
+        let g = flops / t.step * 1e-9;
         println!(
-            "| {} | {} (D={} L={} T={} N={}) | {batch} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {:.1}x |",
-            if fused { "fused" } else { "naive candle" },
-            cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max,
-            median(&mut fwd), median(&mut bwd), median(&mut upd), step, 1.0 / step, batch as f64 / step, flops / step * 1e-9, base / step
+            "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {g:.1} | {:.0} % | {:.1}x |",
+            t.forward, t.backward, t.update, t.step, 1.0 / t.step, batch as f64 / t.step, 100.0 * g / peak, base / t.step
         );
     }
-    println!("(medians of {steps} steps after one warm-up step, same batches for both paths; allocator tuned; RAYON_NUM_THREADS={})", std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()));
+    println!("\n(medians of {steps} steps after one warm-up step, the same batches for every path)");
     Ok(())
 }
 

@@ -209,7 +209,11 @@ struct LiftArgs {
 /// Keeps freed tensor buffers in the process instead of unmapping them (glibc only): candle
 /// allocates and frees large buffers at every op, and page faults on fresh mappings dominated the
 /// training step.
+/// `POTR3D_DEFAULT_ALLOCATOR=1` leaves glibc's defaults (the naive baseline of `bench train`).
 fn tune_allocator() {
+    if std::env::var_os("POTR3D_DEFAULT_ALLOCATOR").is_some() {
+        return;
+    }
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     unsafe {
         // M_TRIM_THRESHOLD = -1, M_MMAP_THRESHOLD = -3 in glibc's malloc.h; 32 MiB is the largest

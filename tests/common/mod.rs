@@ -69,6 +69,29 @@ impl OrtModel {
     }
 }
 
+/// An onnxruntime session of the one-node MatMul model of the runtimes benchmark.
+pub struct OrtMatmul {
+    session: ort::session::Session,
+}
+
+impl OrtMatmul {
+    pub fn load(path: &Path, threads: usize) -> Self {
+        OrtMatmul { session: OrtModel::load(path, threads).session }
+    }
+
+    /// C = A x A for a square A of side `n`; returns C's element count.
+    pub fn run(&mut self, a: &[f32], n: usize) -> usize {
+        use ndarray::{ArrayView2};
+        use ort::value::TensorRef;
+        let view = ArrayView2::from_shape((n, n), a).unwrap();
+        let out = self
+            .session
+            .run(ort::inputs!["A" => TensorRef::from_array_view(view).unwrap(), "B" => TensorRef::from_array_view(view).unwrap()])
+            .expect("onnxruntime run");
+        out["C"].try_extract_array::<f32>().unwrap().len()
+    }
+}
+
 /// Runs the `onnx` package's full checker and strict shape inference (scripts/check_onnx.py)
 /// on `paths`. Returns the checker's report; Err when it failed.
 pub fn onnx_check(paths: &[&Path]) -> Result<String, String> {
