@@ -278,7 +278,7 @@ fn export(a: ExportArgs) -> Result<()> {
 
 fn lift(a: LiftArgs) -> Result<()> {
     if !a.model.exists() {
-        bail!("{}: model not found (no trained model is shipped yet: export one with `potr3d export` and pass --model)", a.model.display());
+        bail!("{}: model not found (export one with `potr3d export` and pass --model)", a.model.display());
     }
     if let Some(f) = a.focal {
         if !(f.is_finite() && f > 0.0) {

@@ -40,6 +40,7 @@ fn fails(out: &Output, code: i32, want: &str) -> String {
     assert_eq!(out.status.code(), Some(code), "expected exit {code}, got {:?}: {err}", out.status);
     assert!(err.contains(want), "expected {want:?} in: {err}");
     assert!(!err.contains("panicked"), "{err}");
+    eprintln!("[exit {code}] {}", err.trim_end());
     err
 }
 
@@ -358,6 +359,7 @@ fn refused_model(proto: &pb::ModelProto) -> String {
         Err(e) => {
             let e = e.to_string();
             assert!(e.starts_with("edited.onnx: "), "{e}");
+            eprintln!("[api] {e}");
             e
         }
     }
