@@ -107,6 +107,21 @@ fn tract_plan(path: &Path, shape: Option<(usize, usize, usize, usize)>, transfor
     Ok(typed.into_optimized()?.into_runnable()?)
 }
 
+/// A clip of `n` synthetic walkers seen by a 1280x720 camera: the kind of input the runtime
+/// gets. (Random keypoints are not used for timing: they drive activations into denormal
+/// floats, which slow every runtime by different, unrepresentative factors.)
+fn walking_batch(t: usize, n: usize, seed: u64) -> Result<InputBatch> {
+    use potr3d_core::clip::{ClipWindow, DenseClip, Timeline};
+    let (file, _) = potr3d_core::synthetic::pacing_scene(t, n, 1.5, seed);
+    let tracks = potr3d_core::formats::Tracks2d::validate(file, "walkers", 0.3)?;
+    let timeline = Timeline::new(&tracks.frames).map_err(anyhow::Error::msg)?;
+    let clip = DenseClip::pack(&tracks.frames, &timeline, ClipWindow { start: 0, len: t }, 15, 0.3);
+    if clip.n != n || clip.t != t {
+        bail!("the walking scene gave a {}x{} clip, wanted {t}x{n}", clip.t, clip.n);
+    }
+    Ok(InputBatch::from_clip(&clip, &tracks.camera, tracks.image))
+}
+
 fn tract_inputs(b: &InputBatch) -> Result<TVec<TValue>> {
     Ok(tvec![
         Tensor::from_shape(&b.keypoints_shape(), &b.keypoints)?.into(),
@@ -209,6 +224,11 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
         }
         let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(concrete.run(inputs.clone())?))))?;
         rows.push(Row { engine: "tract, shape concretised".into(), threads: th, stats: s });
+        if with_symbolic {
+            let model = potr3d_runtime::Model::load(onnx)?;
+            let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(model.run(batch)?))))?;
+            rows.push(Row { engine: "tract via potr3d-runtime (plan per shape)".into(), threads: th, stats: s });
+        }
         let mut ort = common::OrtModel::load(onnx, th);
         let s = time_runs(warmup, runs, || Ok(drop(ort.run(batch))))?;
         rows.push(Row { engine: "onnxruntime".into(), threads: th, stats: s });
@@ -308,7 +328,7 @@ fn main() -> Result<()> {
 
     // 2. The shipped shape: B=1, T=T_max, N=3.
     let n = 3;
-    let batch = InputBatch::random(1, cfg.t_max, n, k, 1);
+    let batch = if std::env::var("POTR3D_BENCH_RANDOM_INPUT").is_ok() { InputBatch::random(1, cfg.t_max, n, k, 1) } else { walking_batch(cfg.t_max, n, 1)? };
     if args.profile {
         for transforms in [&[][..], &["detect_sdpa"][..]] {
             let plan = tract_plan(&args.model, Some((1, cfg.t_max, n, k)), transforms)?;
@@ -359,7 +379,7 @@ fn main() -> Result<()> {
     scaling(
         &format!("Latency against N (T={})", cfg.t_max),
         "N",
-        ns.iter().map(|&n| (n, args.model.clone(), lifter.clone(), InputBatch::random(1, cfg.t_max, n, k, 2))).collect(),
+        ns.iter().map(|&n| Ok((n, args.model.clone(), lifter.clone(), walking_batch(cfg.t_max, n, 2)?))).collect::<Result<Vec<_>>>()?,
     )?;
     let long_cfg = Config { name: "bench-t243".into(), t_max: 243, ..cfg.clone() };
     let long = Lifter::random(&long_cfg, 3, &dev)?;
@@ -369,11 +389,11 @@ fn main() -> Result<()> {
     scaling(
         "Latency against T (N=3, random weights, T_max=243)",
         "T",
-        ts.iter().map(|&t| (t, long_onnx.clone(), long.clone(), InputBatch::random(1, t, 3, k, 4))).collect(),
+        ts.iter().map(|&t| Ok((t, long_onnx.clone(), long.clone(), walking_batch(t, 3, 4)?))).collect::<Result<Vec<_>>>()?,
     )?;
 
     // 4. Memory while lifting ever longer videos with the CLI (3 persons, 30 fps).
-    println!("\n## Peak memory of `potr3d lift` (3 persons, tracks2d JSON in, poses3d JSON out)\n");
+    println!("\n## Peak memory of `potr3d lift` (3 persons in view in every frame, tracks2d JSON in, poses3d JSON out)\n");
     println!("| frames | video | input file MB | peak RSS MiB | seconds |");
     println!("|---|---|---|---|---|");
     let lengths: Vec<usize> = if args.quick { vec![1800, 3600] } else { vec![1800, 6000, 18000] };
@@ -381,7 +401,8 @@ fn main() -> Result<()> {
         let input = dir.join(format!("video-{frames}.json"));
         let out = dir.join(format!("video-{frames}.poses3d.json"));
         let (inp, outp, model) = (input.display().to_string(), out.display().to_string(), args.model.display().to_string());
-        peak_rss_kib(&["sample", "--out", &inp, "--frames", &frames.to_string(), "--people", "3"])?;
+        let (video, _) = potr3d_core::synthetic::pacing_scene(frames, 3, 1.5, 5);
+        std::fs::write(&input, serde_json::to_vec(&video)?)?;
         let (kib, secs) = peak_rss_kib(&["lift", &inp, "--model", &model, "--out", &outp])?;
         let mb = std::fs::metadata(&input)?.len() as f64 / 1e6;
         println!("| {frames} | {:.1} min | {mb:.1} | {:.1} | {secs:.1} |", frames as f64 / 1800.0, kib as f64 / 1024.0);

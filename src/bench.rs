@@ -210,7 +210,7 @@ fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize)
         bail!("--frames, --people and --repeats must be positive");
     }
     let model = Model::load(&model_path)?;
-    let (scene, _) = potr3d_core::synthetic::walking_scene(frames, people, 1.5, 7);
+    let (scene, _) = potr3d_core::synthetic::pacing_scene(frames, people, 1.5, 7);
     let coco = potr3d_core::synthetic::scene_as_coco(&scene, 7);
     let dir = std::env::temp_dir().join(format!("potr3d-bench-lift-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;

@@ -44,6 +44,17 @@ pub fn walker_pose(t: f32, start: [f32; 3], speed: f32, phase: f32) -> [[f32; 3]
 /// 30 fps. Keypoints get pixel noise of `noise_px` and detector-like scores in [0.5, 1.0];
 /// joints outside the image are given score 0.
 pub fn walking_scene(frames: usize, people: usize, noise_px: f32, seed: u64) -> (Tracks2dFile, Vec<Vec<[[f32; 3]; 15]>>) {
+    scene(frames, people, noise_px, seed, false)
+}
+
+/// Like [`walking_scene`], but every walker stays in view for any number of frames: they walk
+/// on the spot while drifting from side to side (for benchmarks of long videos, where people
+/// who left the view would make frames free).
+pub fn pacing_scene(frames: usize, people: usize, noise_px: f32, seed: u64) -> (Tracks2dFile, Vec<Vec<[[f32; 3]; 15]>>) {
+    scene(frames, people, noise_px, seed, true)
+}
+
+fn scene(frames: usize, people: usize, noise_px: f32, seed: u64, pacing: bool) -> (Tracks2dFile, Vec<Vec<[[f32; 3]; 15]>>) {
     let image = ImageSize { width: 1280.0, height: 720.0 };
     let camera = Intrinsics { fx: 1000.0, fy: 1000.0, cx: 640.0, cy: 360.0 };
     let mut rng = Rng::new(seed);
@@ -62,7 +73,13 @@ pub fn walking_scene(frames: usize, people: usize, noise_px: f32, seed: u64) -> 
                 .iter()
                 .enumerate()
                 .map(|(i, &(start, speed, phase))| {
-                    let pose = walker_pose(t, start, speed, phase);
+                    let pose = if pacing {
+                        let lane = [1.2 * (i as f32 - 1.0), start[1], start[2]];
+                        let sway = 0.8 * (std::f32::consts::TAU * t / 10.0 + i as f32).sin();
+                        walker_pose(t, lane, 0.0, phase).map(|p| [p[0] + sway, p[1], p[2]])
+                    } else {
+                        walker_pose(t, start, speed, phase)
+                    };
                     truth[i].push(pose);
                     let keypoints = pose
                         .iter()
@@ -155,5 +172,14 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn pacing_walkers_stay_in_view_where_walkers_leave_it() {
+        let visible = |f: &Tracks2dFile| f.frames.iter().flat_map(|fr| &fr.people).filter(|p| p.keypoints.iter().all(|k| k[2] > 0.0)).count();
+        let (pacing, _) = pacing_scene(3000, 3, 1.5, 1);
+        assert_eq!(visible(&pacing), 3000 * 3);
+        let (walking, _) = walking_scene(3000, 3, 1.5, 1);
+        assert!(visible(&walking) < 3000, "{}", visible(&walking));
     }
 }

@@ -13,6 +13,8 @@ use prost::Message;
 use sha2::{Digest, Sha256};
 use std::path::{Component, Path};
 use tract_onnx::pb;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 use tract_onnx::prelude::*;
 
 /// The format version this runtime reads (metadata key `potr3d.format_version`).
@@ -49,11 +51,27 @@ pub struct ModelInfo {
     pub file_bytes: u64,
 }
 
-/// A loaded model: an optimized tract plan with symbolic B, T, N.
+/// A loaded model. tract optimises much better for known shapes (measured in
+/// benches/runtimes.rs: 1.6x faster per clip than one plan with B, T, N symbolic), so the model
+/// keeps its decluttered graph with the symbols open and builds one optimised plan per input
+/// shape on first use: (1, T_max, N_max) at load time, any other (B, T, N) when it first comes.
 pub struct Model {
     info: ModelInfo,
-    plan: std::sync::Arc<TypedRunnableModel>,
+    typed: TypedModel,
+    plans: Mutex<HashMap<[usize; 3], Arc<TypedRunnableModel>>>,
     path: String,
+}
+
+/// Plans kept per model; beyond this, a new shape's plan is built for the call and dropped.
+const MAX_CACHED_PLANS: usize = 32;
+
+/// `typed` with B, T, N set to `shape`, optimised into a plan. tract panics become errors.
+fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<TypedRunnableModel>, String> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let subs: HashMap<Symbol, TDim> = ["B", "T", "N"].iter().zip(shape).map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64))).collect();
+        typed.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable()).map_err(|e| format!("cannot optimize the graph for shape {shape:?}: {e:#}"))
+    }))
+    .unwrap_or_else(|_| Err(format!("tract failed while optimizing the graph for shape {shape:?}")))
 }
 
 /// The largest model file this runtime reads (checked before reading it).
@@ -107,17 +125,17 @@ impl Model {
             if !parsed.unresolved_inputs.is_empty() {
                 return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
             }
-            parsed
-                .model
-                .into_optimized()
-                .and_then(|m| m.into_runnable())
-                .map_err(|e| format!("cannot optimize the graph: {e:#}"))
+            parsed.model.into_typed().and_then(|m| m.into_decluttered()).map_err(|e| format!("cannot translate the graph: {e:#}"))
         }));
-        let plan = match translated {
-            Ok(r) => r.map_err(bad)?,
+        let typed = match translated {
+            Ok(r) => r.map_err(&bad)?,
             Err(_) => return Err(bad("the ONNX translator failed on this file (corrupted or not made by potr3d?)".into())),
         };
-        Ok(Model { info, plan, path: name.to_string() })
+        // The shape every full clip of a crowded video has; building it here also proves the
+        // graph optimises before the model is handed out.
+        let shape = [1, info.t_max, info.n_max];
+        let plan = plan_for(&typed, shape).map_err(&bad)?;
+        Ok(Model { info, typed, plans: Mutex::new(HashMap::from([(shape, plan)])), path: name.to_string() })
     }
 
     /// Every check [`Model::from_bytes`] makes before handing the graph to tract: the protobuf
@@ -207,6 +225,19 @@ impl Model {
         &self.path
     }
 
+    /// The optimised plan for one input shape (built and cached on first use).
+    fn plan(&self, shape: [usize; 3]) -> Result<Arc<TypedRunnableModel>> {
+        if let Some(p) = self.plans.lock().map_err(|_| RuntimeError::Inference("the plan cache is poisoned".into()))?.get(&shape) {
+            return Ok(p.clone());
+        }
+        let plan = plan_for(&self.typed, shape).map_err(RuntimeError::Inference)?;
+        let mut plans = self.plans.lock().map_err(|_| RuntimeError::Inference("the plan cache is poisoned".into()))?;
+        if plans.len() < MAX_CACHED_PLANS {
+            plans.insert(shape, plan.clone());
+        }
+        Ok(plan)
+    }
+
     /// Runs one batch; returns (joints_cam, raw), each [B, T, N, K, 3] row-major.
     pub fn run(&self, batch: &InputBatch) -> Result<(Vec<f32>, Vec<f32>)> {
         let k = self.info.joints.len();
@@ -226,7 +257,7 @@ impl Model {
             tensor(&[batch.b, 4], &batch.intrinsics)?.into(),
             tensor(&[batch.b, 2], &batch.image_size)?.into(),
         ];
-        let out = self.plan.run(inputs).map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
+        let out = self.plan([batch.b, batch.t, batch.n])?.run(inputs).map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
         // tract does not enforce declared output shapes (STACK.md): check them here.
         let want = [batch.b, batch.t, batch.n, k, 3];
         let take = |i: usize| -> Result<Vec<f32>> {
