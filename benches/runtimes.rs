@@ -29,10 +29,13 @@ struct Args {
     warmup: usize,
     quick: bool,
     profile: bool,
+    memory_only: bool,
+    /// Single-input ONNX files to time in tract and onnxruntime (graph-form experiments).
+    time_files: Vec<PathBuf>,
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { model: "models/potr3d.onnx".into(), weights: PathBuf::new(), runs: 20, warmup: 3, quick: false, profile: false };
+    let mut a = Args { model: "models/potr3d.onnx".into(), weights: PathBuf::new(), runs: 20, warmup: 3, quick: false, profile: false, memory_only: false, time_files: vec![] };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         match arg.as_str() {
@@ -40,8 +43,10 @@ fn parse_args() -> Result<Args> {
             "--runs" => a.runs = it.next().context("--runs needs a number")?.parse()?,
             "--quick" => a.quick = true,
             "--profile" => a.profile = true,
+            "--memory-only" => a.memory_only = true,
+            "--time-file" => a.time_files.push(it.next().context("--time-file needs a path")?.into()),
             "--bench" => {} // passed by cargo bench
-            other => bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile"),
+            other => bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile, --memory-only, --time-file PATH"),
         }
     }
     if a.runs < 1 {
@@ -225,6 +230,15 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
         let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(concrete.run(inputs.clone())?))))?;
         rows.push(Row { engine: "tract, shape concretised".into(), threads: th, stats: s });
         if with_symbolic {
+            // Four clips in one run (B=4), timed per clip: what batching windows would buy.
+            let b4 = stack4(batch);
+            let plan4 = tract_plan(onnx, Some((4, batch.t, batch.n, batch.k)), &[])?;
+            let in4 = tract_inputs(&b4)?;
+            let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(plan4.run(in4.clone())?))))?;
+            rows.push(Row { engine: "tract, concretised, B=4 (per clip)".into(), threads: th, stats: per_clip(s, 4) });
+            let mut ort = common::OrtModel::load(onnx, th);
+            let s = time_runs(warmup, runs, || Ok(drop(ort.run(&b4))))?;
+            rows.push(Row { engine: "onnxruntime, B=4 (per clip)".into(), threads: th, stats: per_clip(s, 4) });
             let model = potr3d_runtime::Model::load(onnx)?;
             let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(model.run(batch)?))))?;
             rows.push(Row { engine: "tract via potr3d-runtime (plan per shape)".into(), threads: th, stats: s });
@@ -266,6 +280,17 @@ fn profile_tract(plan: &std::sync::Arc<TypedRunnableModel>, inputs: &TVec<TValue
         println!("| {op} | {} | {:.2} | {:.0} % |", n / runs, t / runs as f64 * 1e3, 100.0 * t / total);
     }
     Ok(())
+}
+
+/// Four copies of a batch-of-one as one batch of four.
+fn stack4(b: &InputBatch) -> InputBatch {
+    let rep = |v: &Vec<f32>| v.iter().copied().cycle().take(4 * v.len()).collect::<Vec<f32>>();
+    InputBatch { b: 4 * b.b, keypoints: rep(&b.keypoints), confidence: rep(&b.confidence), intrinsics: rep(&b.intrinsics), image_size: rep(&b.image_size), ..b.clone() }
+}
+
+fn per_clip(s: Stats, clips: usize) -> Stats {
+    let c = clips as f64;
+    Stats { median: s.median / c, min: s.min / c, max: s.max / c }
 }
 
 fn ms(s: f64) -> String {
@@ -316,6 +341,13 @@ fn main() -> Result<()> {
         args.warmup
     );
 
+    if !args.time_files.is_empty() {
+        return time_files(&args);
+    }
+    if args.memory_only {
+        return lift_memory(&args, &dir);
+    }
+
     // 1. The hardware as the libraries see it.
     let peaks = matmul_peak(&args, &dir)?;
     println!("\n## Matmul peak (1024 x 1024 x 1024 f32, median of {} runs)\n", args.runs.min(10));
@@ -343,7 +375,8 @@ fn main() -> Result<()> {
     println!("| engine | threads | median ms | min ms | max ms | frames/s | GFLOP/s | of matmul peak | / onnxruntime |");
     println!("|---|---|---|---|---|---|---|---|---|");
     for r in &rows {
-        let ort = rows.iter().find(|o| o.engine == "onnxruntime" && o.threads == r.threads).map(|o| o.stats.median).unwrap_or(f64::NAN);
+        let ort_engine = if r.engine.contains("B=4") { "onnxruntime, B=4 (per clip)" } else { "onnxruntime" };
+        let ort = rows.iter().find(|o| o.engine == ort_engine && o.threads == r.threads).map(|o| o.stats.median).unwrap_or(f64::NAN);
         let g = flops / r.stats.median * 1e-9;
         println!(
             "| {} | {} | {} | {} | {} | {:.0} | {:.1} | {:.0} % | {:.2} |",
@@ -392,7 +425,13 @@ fn main() -> Result<()> {
         ts.iter().map(|&t| Ok((t, long_onnx.clone(), long.clone(), walking_batch(t, 3, 4)?))).collect::<Result<Vec<_>>>()?,
     )?;
 
-    // 4. Memory while lifting ever longer videos with the CLI (3 persons, 30 fps).
+    lift_memory(&args, &dir)?;
+    std::fs::remove_dir_all(&dir).ok();
+    Ok(())
+}
+
+/// Peak memory while lifting ever longer videos with the CLI (3 persons, 30 fps).
+fn lift_memory(args: &Args, dir: &Path) -> Result<()> {
     println!("\n## Peak memory of `potr3d lift` (3 persons in view in every frame, tracks2d JSON in, poses3d JSON out)\n");
     println!("| frames | video | input file MB | peak RSS MiB | seconds |");
     println!("|---|---|---|---|---|");
@@ -407,6 +446,35 @@ fn main() -> Result<()> {
         let mb = std::fs::metadata(&input)?.len() as f64 / 1e6;
         println!("| {frames} | {:.1} min | {mb:.1} | {:.1} | {secs:.1} |", frames as f64 / 1800.0, kib as f64 / 1024.0);
     }
-    std::fs::remove_dir_all(&dir).ok();
+    Ok(())
+}
+
+/// Times single-input, single-output ONNX files with static shapes (e.g. two forms of one
+/// op) in tract and onnxruntime, 1 thread, on the same random input.
+fn time_files(args: &Args) -> Result<()> {
+    println!("| file | input shape | tract ms | onnxruntime ms | tract / onnxruntime |");
+    println!("|---|---|---|---|---|");
+    for path in &args.time_files {
+        let model = tract_onnx::onnx().model_for_path(path)?.into_optimized()?;
+        let shape: Vec<usize> = model.input_fact(0)?.shape.as_concrete().context("the input shape must be static")?.to_vec();
+        let plan = model.into_runnable()?;
+        let n: usize = shape.iter().product();
+        let data: Vec<f32> = (0..n).map(|i| ((i * 7919) % 1013) as f32 / 101.3 - 5.0).collect();
+        let input = Tensor::from_shape(&shape, &data)?;
+        let t = time_runs(args.warmup, args.runs, || Ok(drop(plan.run(tvec![input.clone().into()])?)))?;
+        let mut session = ort::session::Session::builder(common::ort_env())?
+            .with_intra_threads(1)
+            .map_err(|e| anyhow::anyhow!("{e}"))?
+            .commit_from_file(path)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        let name = session.inputs()[0].name().to_string();
+        let view = ndarray::ArrayViewD::from_shape(ndarray::IxDyn(&shape), &data)?;
+        let o = time_runs(args.warmup, args.runs, || {
+            let out = session.run(ort::inputs![name.as_str() => ort::value::TensorRef::from_array_view(view.clone())?])?;
+            drop(out);
+            Ok(())
+        })?;
+        println!("| {} | {shape:?} | {} | {} | {:.2} |", path.display(), ms(t.median), ms(o.median), t.median / o.median);
+    }
     Ok(())
 }

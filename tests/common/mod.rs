@@ -16,7 +16,7 @@ pub fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn ort_env() -> &'static ort::environment::Environment {
+pub fn ort_env() -> &'static ort::environment::Environment {
     static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
     ENV.get_or_init(|| {
         let lib = std::env::var("ORT_DYLIB_PATH").expect(
