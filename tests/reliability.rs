@@ -475,6 +475,54 @@ fn model_initializer_shape_disagrees_with_its_data() {
 }
 
 #[test]
+fn fuzz_crash_model_loading_c46da26d() {
+    // Found by fuzz/model_loading in its first minute: a Reduce node whose `axes` attribute is
+    // 2684354559 made tract-hir `unwrap` an error and panic while translating. Now refused before
+    // tract sees it, naming the node.
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz/model_loading-crash-c46da26d.onnx")).unwrap();
+    let e = Model::from_bytes(&bytes, "crash.onnx", None).err().expect("the crash input loaded").to_string();
+    eprintln!("[api] {e}");
+    assert!(e.starts_with("crash.onnx: node ") && e.contains("= 2684354559, outside the ranks potr3d exports"), "{e}");
+}
+
+#[test]
+fn model_axis_beyond_the_tensor_rank_is_an_error_not_a_panic() {
+    // An axis inside the range the pre-check allows but beyond the tensor's rank reaches tract;
+    // whatever tract does with it (an error, or a panic caught by the runtime) comes back as an
+    // error naming the file.
+    let (mut tried, mut refused) = (0, 0);
+    for op in ["ReduceSum", "ReduceMax", "Softmax", "Concat", "LayerNormalization", "Transpose"] {
+        let mut m = decode();
+        let Some(node) = m.graph.as_mut().unwrap().node.iter_mut().find(|n| n.op_type == op && n.attribute.iter().any(|a| matches!(a.name.as_str(), "axis" | "axes" | "perm"))) else { continue };
+        for a in node.attribute.iter_mut().filter(|a| matches!(a.name.as_str(), "axis" | "axes" | "perm")) {
+            if a.ints.is_empty() {
+                a.i = 7;
+            } else {
+                a.ints.iter_mut().for_each(|v| *v = 7);
+            }
+        }
+        match Model::from_bytes(&m.encode_to_vec(), "edited.onnx", None) {
+            Err(e) => {
+                let e = e.to_string();
+                eprintln!("[api] {op}: {e}");
+                assert!(e.starts_with("edited.onnx: "), "{e}");
+                refused += 1;
+            }
+            Ok(model) => {
+                // tract accepted the axis: running it must still not panic.
+                let clip = potr3d_core::clip::DenseClip { t: 2, n: 1, k: 15, ids: vec![1], keypoints: vec![100.0; 2 * 15 * 2], confidence: vec![0.9; 2 * 15] };
+                let camera = potr3d_core::Intrinsics { fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0 };
+                let batch = potr3d_core::batch::InputBatch::from_clip(&clip, &camera, potr3d_core::ImageSize { width: 640.0, height: 480.0 });
+                let r = model.run(&batch);
+                eprintln!("[api] {op}: loaded; run gives {}", match &r { Ok(_) => "values".to_string(), Err(e) => e.to_string() });
+            }
+        }
+        tried += 1;
+    }
+    assert!(tried >= 3 && refused >= 1, "{tried} ops tried, {refused} refused");
+}
+
+#[test]
 fn model_errors_at_the_cli() {
     let dir = scratch("model-cli");
     let input = dir.join("ok.json");

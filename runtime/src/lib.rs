@@ -67,15 +67,18 @@ const MAX_CACHED_PLANS: usize = 32;
 
 /// `typed` with B, T, N set to `shape`, optimised into a plan. tract panics become errors.
 fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<TypedRunnableModel>, String> {
-    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+    quietly(|| {
         let subs: HashMap<Symbol, TDim> = ["B", "T", "N"].iter().zip(shape).map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64))).collect();
         typed.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable()).map_err(|e| format!("cannot optimize the graph for shape {shape:?}: {e:#}"))
-    }))
-    .unwrap_or_else(|_| Err(format!("tract failed while optimizing the graph for shape {shape:?}")))
+    })
+    .unwrap_or_else(|payload| Err(format!("tract failed while optimizing the graph for shape {shape:?}: {}", panic_text(&payload))))
 }
 
 /// The largest model file this runtime reads (checked before reading it).
 pub const MAX_MODEL_BYTES: u64 = 2 << 30;
+
+/// No tensor in a potr3d graph has more dimensions than this; axis attributes must lie within.
+const MAX_RANK: usize = 8;
 
 /// The most elements one initializer may declare (1 GiB of f32).
 const MAX_TENSOR_ELEMENTS: u64 = 1 << 28;
@@ -117,19 +120,20 @@ impl Model {
         let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
         let (proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
         let folder = folder.map(|p| p.display().to_string());
-        // tract is third-party code fed with a file from elsewhere: a panic inside it becomes an
-        // error naming the file rather than a crash.
-        let translated = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> std::result::Result<_, String> {
+        // tract is third-party code fed with a file from elsewhere: a panic inside it (fuzzing
+        // found `unwrap`s on out-of-range attributes) becomes an error naming the file, and is
+        // not printed as a crash.
+        let translated = quietly(|| -> std::result::Result<_, String> {
             let onnx = tract_onnx::onnx();
             let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
             if !parsed.unresolved_inputs.is_empty() {
                 return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
             }
             parsed.model.into_typed().and_then(|m| m.into_decluttered()).map_err(|e| format!("cannot translate the graph: {e:#}"))
-        }));
+        });
         let typed = match translated {
             Ok(r) => r.map_err(&bad)?,
-            Err(_) => return Err(bad("the ONNX translator failed on this file (corrupted or not made by potr3d?)".into())),
+            Err(payload) => return Err(bad(format!("the ONNX translator failed on this graph (corrupted, or not made by potr3d?): {}", panic_text(&payload)))),
         };
         // The shape every full clip of a crowded video has; building it here also proves the
         // graph optimises before the model is handed out.
@@ -177,6 +181,13 @@ impl Model {
             }
             if !KNOWN_OPS.contains(&n.op_type.as_str()) {
                 return Err(format!("node {} uses op {} which potr3d does not export", n.name, n.op_type));
+            }
+            for a in &n.attribute {
+                if matches!(a.name.as_str(), "axis" | "axes" | "perm") {
+                    if let Some(v) = std::iter::once(a.i).chain(a.ints.iter().copied()).find(|v| !(-(MAX_RANK as i64)..MAX_RANK as i64).contains(v)) {
+                        return Err(format!("node {} ({}) has attribute {} = {v}, outside the ranks potr3d exports", n.name, n.op_type, a.name));
+                    }
+                }
             }
         }
         let json = |k: &str| -> std::result::Result<serde_json::Value, String> { serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}")) };
@@ -257,7 +268,10 @@ impl Model {
             tensor(&[batch.b, 4], &batch.intrinsics)?.into(),
             tensor(&[batch.b, 2], &batch.image_size)?.into(),
         ];
-        let out = self.plan([batch.b, batch.t, batch.n])?.run(inputs).map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
+        let plan = self.plan([batch.b, batch.t, batch.n])?;
+        let out = quietly(|| plan.run(inputs))
+            .map_err(|payload| RuntimeError::Inference(format!("tract failed while running the graph: {}", panic_text(&payload))))?
+            .map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
         // tract does not enforce declared output shapes (STACK.md): check them here.
         let want = [batch.b, batch.t, batch.n, k, 3];
         let take = |i: usize| -> Result<Vec<f32>> {
@@ -315,6 +329,35 @@ fn check_initializer(init: &pb::TensorProto, allow_external: bool) -> std::resul
         return Err(format!("initializer {} declares dims {:?} ({count} values) but holds {held} (truncated or corrupted?)", init.name, init.dims));
     }
     Ok(())
+}
+
+thread_local! {
+    static QUIET_PANICS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f`, turning a panic into `Err(payload)` without printing it: the panic hook in place
+/// (the default one, a test harness's or a fuzzer's) is skipped on this thread only, and only
+/// while `f` runs.
+fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+    static HOOK: std::sync::Once = std::sync::Once::new();
+    HOOK.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if !QUIET_PANICS.with(|q| q.get()) {
+                previous(info)
+            }
+        }));
+    });
+    let was = QUIET_PANICS.with(|q| q.replace(true));
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    QUIET_PANICS.with(|q| q.set(was));
+    r
+}
+
+/// The message of a caught panic.
+fn panic_text(payload: &Box<dyn std::any::Any + Send>) -> &str {
+    let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied()).unwrap_or("a panic without a message");
+    text.lines().next().unwrap_or(text)
 }
 
 /// A relative path with no `..`, no root and no prefix: it cannot leave the model's folder.
