@@ -33,9 +33,31 @@ pub fn parse_image_size(s: &str) -> Result<ImageSize, String> {
 }
 
 fn is_coco(bytes: &[u8]) -> bool {
+    is_coco_probe(bytes.iter().find(|b| !b.is_ascii_whitespace()).copied(), bytes)
+}
+
+/// [`is_coco`] of a file from its first non-blank byte and its first 4096 bytes, without reading
+/// the rest (`potr3d lift` streams tracks2d files).
+pub fn is_coco_file(path: &Path) -> Result<bool> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
+    let mut probe = Vec::with_capacity(4096);
+    (&mut f).take(4096).read_to_end(&mut probe).with_context(|| format!("{}: file: cannot read", path.display()))?;
+    let mut first = probe.iter().find(|b| !b.is_ascii_whitespace()).copied();
+    let mut chunk = vec![0u8; 64 << 10];
+    while first.is_none() {
+        let n = f.read(&mut chunk).with_context(|| format!("{}: file: cannot read", path.display()))?;
+        if n == 0 {
+            break;
+        }
+        first = chunk[..n].iter().find(|b| !b.is_ascii_whitespace()).copied();
+    }
+    Ok(is_coco_probe(first, &probe))
+}
+
+fn is_coco_probe(first: Option<u8>, bytes: &[u8]) -> bool {
     // A COCO results file is a JSON list (or an object with "annotations"); tracks2d is an
     // object with "format". Only the first non-blank byte and a cheap probe are looked at.
-    let first = bytes.iter().find(|b| !b.is_ascii_whitespace());
     match first {
         Some(b'[') => true,
         Some(b'{') => {

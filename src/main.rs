@@ -286,6 +286,15 @@ fn lift(a: LiftArgs) -> Result<()> {
         }
     }
     let model = Model::load(&a.model)?;
+    // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
+    // asks for every frame at once; COCO results are tracked in memory, so they take the
+    // whole-file path, as does a tracks2d file whose header fields follow its frames.
+    if a.render.is_none() && !input::is_coco_file(&a.input)? {
+        match lift_streaming(&a, &model)? {
+            Streamed::Done => return Ok(()),
+            Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
+        }
+    }
     let flags = input::CameraFlags { image_size: a.image_size, focal: a.focal };
     let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold)?;
     if let Some(p) = &a.tracks_out {
@@ -323,6 +332,167 @@ fn lift(a: LiftArgs) -> Result<()> {
         println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
     }
     Ok(())
+}
+
+enum Streamed {
+    Done,
+    /// Valid JSON that cannot be read in one pass; nothing was written.
+    Unstreamable(String),
+}
+
+/// What `potr3d lift` does with each frame of a streamed tracks2d file: lift it and write the
+/// poses that became final, and copy it to --tracks-out. Each part keeps its first error and
+/// stops working; the errors are reported after the whole input was read and checked, in the
+/// order of the whole-file path (input, --tracks-out, lift, output).
+struct LiftSink<'m> {
+    model: &'m Model,
+    args: &'m LiftArgs,
+    opts: LiftOptions,
+    header: Option<potr3d_core::formats::Tracks2dHeader>,
+    stream: Option<potr3d_runtime::LiftStream<'m>>,
+    poses: Option<potr3d_core::formats::JsonFramesWriter<potr3d_core::formats::AtomicFile>>,
+    tracks: Option<potr3d_core::formats::JsonFramesWriter<potr3d_core::formats::AtomicFile>>,
+    lift_error: Option<anyhow::Error>,
+    poses_error: Option<anyhow::Error>,
+    tracks_error: Option<anyhow::Error>,
+    person_frames: usize,
+    bar: ProgressBar,
+}
+
+impl LiftSink<'_> {
+    fn write_poses(&mut self, frames: Vec<potr3d_core::formats::Frame3d>) {
+        let Some(w) = &mut self.poses else { return };
+        for f in &frames {
+            self.person_frames += f.people.len();
+            if let Err(e) = w.frame(f) {
+                self.poses_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.out.display())));
+                self.poses = None;
+                return;
+            }
+        }
+    }
+}
+
+impl potr3d_core::formats::Tracks2dSink for LiftSink<'_> {
+    type Error = std::convert::Infallible;
+
+    fn header(&mut self, h: &potr3d_core::formats::Tracks2dHeader) -> Result<(), Self::Error> {
+        use potr3d_core::formats::{AtomicFile, JsonFramesWriter, Tracks2dFile, TRACKS2D_FORMAT};
+        let mut h = *h;
+        if let Some(f) = self.args.focal {
+            h.camera.fx = f;
+            h.camera.fy = f;
+            h.camera_defaulted = false;
+        }
+        self.header = Some(h);
+        if let Some(p) = &self.args.tracks_out {
+            // What `Tracks2d::to_file` writes: body15, the camera made explicit.
+            let file = Tracks2dFile {
+                format: TRACKS2D_FORMAT.into(),
+                image: h.image,
+                camera: Some(h.camera),
+                fps: Some(h.fps),
+                layout: potr3d_core::skeleton::Layout::Body15,
+                frames: vec![],
+            };
+            match AtomicFile::create(p).and_then(|f| JsonFramesWriter::new(f, &file)) {
+                Ok(w) => self.tracks = Some(w),
+                Err(e) => self.tracks_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", p.display()))),
+            }
+        }
+        match self.model.lift_stream(&h, &self.opts) {
+            Ok(s) => {
+                match AtomicFile::create(&self.args.out).and_then(|f| JsonFramesWriter::new(f, s.header())) {
+                    Ok(w) => self.poses = Some(w),
+                    Err(e) => self.poses_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.out.display()))),
+                }
+                self.stream = Some(s);
+            }
+            Err(e) => self.lift_error = Some(anyhow::Error::new(e).context(self.args.input.display().to_string())),
+        }
+        Ok(())
+    }
+
+    fn frame(&mut self, f: potr3d_core::formats::TrackedFrame) -> Result<(), Self::Error> {
+        self.bar.inc(1);
+        if let Some(w) = &mut self.tracks {
+            let file_frame = potr3d_core::formats::Frame2d {
+                frame: f.frame,
+                people: f.people.iter().map(|p| potr3d_core::formats::Person2d { id: p.id, keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() }).collect(),
+            };
+            if let Err(e) = w.frame(&file_frame) {
+                self.tracks_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.tracks_out.as_ref().expect("tracks writer").display())));
+                self.tracks = None;
+            }
+        }
+        if let Some(s) = &mut self.stream {
+            match s.push(f) {
+                Ok(done) => self.write_poses(done),
+                Err(e) => {
+                    self.lift_error = Some(anyhow::Error::new(e).context(self.args.input.display().to_string()));
+                    self.stream = None;
+                    self.poses = None;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `potr3d lift` of a tracks2d file in one pass: frames are read, lifted and written one at a
+/// time, the outputs appear (renamed into place) only once everything succeeded.
+fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
+    use potr3d_core::formats::StreamError;
+    let too_many = match a.too_many.as_deref() {
+        Some("keep-most-confident") => potr3d_runtime::TooManyPersons::KeepMostConfident,
+        _ => potr3d_runtime::TooManyPersons::Refuse,
+    };
+    let bar = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
+    let mut sink = LiftSink {
+        model,
+        args: a,
+        opts: LiftOptions { overlap: a.overlap, too_many },
+        header: None,
+        stream: None,
+        poses: None,
+        tracks: None,
+        lift_error: None,
+        poses_error: None,
+        tracks_error: None,
+        person_frames: 0,
+        bar,
+    };
+    let summary = match potr3d_core::formats::stream_tracks2d(&a.input, model.info().mask_threshold, &mut sink) {
+        Ok(s) => s,
+        Err(StreamError::Format(e)) => return Err(e.into()),
+        Err(StreamError::Unstreamable(why)) => return Ok(Streamed::Unstreamable(why)), // the writers' temporary files go with `sink`
+        Err(StreamError::Sink(never)) => match never {},
+    };
+    sink.bar.finish_and_clear();
+    if let Some(e) = sink.tracks_error.take() {
+        return Err(e);
+    }
+    if let (Some(w), Some(p)) = (sink.tracks.take(), &a.tracks_out) {
+        w.finish().and_then(|f| f.commit()).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
+    if let Some(e) = sink.lift_error.take() {
+        return Err(e);
+    }
+    let stream = sink.stream.take().expect("a valid file has a header");
+    let rest = stream.finish().with_context(|| a.input.display().to_string())?;
+    sink.write_poses(rest);
+    if let Some(e) = sink.poses_error.take() {
+        return Err(e);
+    }
+    let w = sink.poses.take().expect("no write error");
+    let frames = w.frames();
+    w.finish().and_then(|f| f.commit()).with_context(|| format!("{}: cannot write", a.out.display()))?;
+    debug_assert_eq!(frames, summary.frames);
+    println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), frames, sink.person_frames, model.info().name);
+    if sink.header.is_some_and(|h| h.camera_defaulted) {
+        println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
+    }
+    Ok(Streamed::Done)
 }
 
 fn describe(path: PathBuf) -> Result<()> {

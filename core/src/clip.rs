@@ -36,6 +36,64 @@ pub fn plan_clips(total: usize, t_max: usize, overlap: usize) -> Vec<ClipWindow>
     out
 }
 
+/// [`plan_clips`] worked out slot by slot, for a stream whose length is not known in advance.
+/// Feed it one [`ClipPlanner::push_slot`] per timeline slot (gaps included); it hands out each
+/// regular window as soon as the slot after its end has been seen, which proves the video is
+/// longer than that window's end, and the last window at [`ClipPlanner::finish`]. The windows
+/// come out exactly as `plan_clips(total, t_max, overlap)` lists them, in the same order.
+#[derive(Debug, Clone)]
+pub struct ClipPlanner {
+    t_max: usize,
+    stride: usize,
+    next_start: usize,
+    seen: usize,
+}
+
+impl ClipPlanner {
+    pub fn new(t_max: usize, overlap: usize) -> Self {
+        assert!(t_max > 0 && overlap < t_max);
+        ClipPlanner { t_max, stride: t_max - overlap, next_start: 0, seen: 0 }
+    }
+
+    /// Slots seen so far.
+    pub fn seen(&self) -> usize {
+        self.seen
+    }
+
+    /// One more slot; returns the regular window it confirms (at most one: the stride is at
+    /// least 1 and a window is confirmed by the slot right after its end).
+    pub fn push_slot(&mut self) -> Option<ClipWindow> {
+        self.seen += 1;
+        if self.next_start + self.t_max < self.seen {
+            let w = ClipWindow { start: self.next_start, len: self.t_max };
+            self.next_start += self.stride;
+            Some(w)
+        } else {
+            None
+        }
+    }
+
+    /// Every slot below this is final: no window still to come (the next regular one starts at
+    /// or after the next start, the last one ends at the last slot and so starts at or after
+    /// `seen - t_max`, or at 0 while the video may still be one short window) covers it.
+    pub fn final_below(&self) -> usize {
+        if self.seen <= self.t_max {
+            0
+        } else {
+            self.next_start.min(self.seen - self.t_max)
+        }
+    }
+
+    /// The last window once the stream has ended (`None` for an empty stream).
+    pub fn finish(&self) -> Option<ClipWindow> {
+        match self.seen {
+            0 => None,
+            total if total <= self.t_max => Some(ClipWindow { start: 0, len: total }),
+            total => Some(ClipWindow { start: total - self.t_max, len: self.t_max }),
+        }
+    }
+}
+
 /// The weight of frame `t` (absolute) in `w` when overlapping windows are averaged: a linear
 /// ramp over the first and last `overlap` frames, so each seam is a cross-fade and no joint jumps.
 pub fn blend_weight(w: ClipWindow, t: usize, overlap: usize) -> f32 {
@@ -115,13 +173,17 @@ impl DenseClip {
 
     /// [`DenseClip::pack`] of the persons for whom `keep(id)` holds.
     pub fn pack_only(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Self {
-        let entries = || (window.start..window.start + window.len).filter_map(|t| timeline.slots[t].map(|i| (t, &frames[i])));
-        let ids = Self::slot_ids(frames, timeline, window, threshold, keep);
-        let (t_len, n) = (window.len, ids.len());
+        Self::pack_slots(&window_slots(frames, timeline, window), k, threshold, keep)
+    }
+
+    /// [`DenseClip::pack_only`] of a window given as its slots in order (`None`: no entry for
+    /// that frame), so that a streaming caller can pack from its own buffer.
+    pub fn pack_slots(slots: &[Option<&TrackedFrame>], k: usize, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Self {
+        let ids = Self::slot_ids_of(slots, threshold, keep);
+        let (t_len, n) = (slots.len(), ids.len());
         let mut keypoints = vec![0f32; t_len * n * k * 2];
         let mut confidence = vec![0f32; t_len * n * k];
-        for (t, f) in entries() {
-            let tt = t - window.start;
+        for (tt, f) in slots.iter().enumerate().filter_map(|(tt, f)| f.map(|f| (tt, f))) {
             for p in &f.people {
                 let Ok(slot) = ids.binary_search(&p.id) else { continue };
                 for (j, kp) in p.keypoints.iter().enumerate().take(k) {
@@ -138,8 +200,14 @@ impl DenseClip {
     /// The ids [`DenseClip::pack_only`] gives slots to, in slot order, without packing: callers
     /// check the clip's size with it before anything is allocated.
     pub fn slot_ids(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Vec<i64> {
-        let mut ids: Vec<i64> = (window.start..window.start + window.len)
-            .filter_map(|t| timeline.slots[t].map(|i| &frames[i]))
+        Self::slot_ids_of(&window_slots(frames, timeline, window), threshold, keep)
+    }
+
+    /// [`DenseClip::slot_ids`] of a window given as its slots in order.
+    pub fn slot_ids_of(slots: &[Option<&TrackedFrame>], threshold: f32, keep: &dyn Fn(i64) -> bool) -> Vec<i64> {
+        let mut ids: Vec<i64> = slots
+            .iter()
+            .flatten()
             .flat_map(|f| f.people.iter())
             .filter(|p| keep(p.id) && p.keypoints.iter().any(|kp| kp.score >= threshold))
             .map(|p| p.id)
@@ -148,6 +216,11 @@ impl DenseClip {
         ids.dedup();
         ids
     }
+}
+
+/// The frames of `window` of `timeline`, slot by slot.
+fn window_slots<'a>(frames: &'a [TrackedFrame], timeline: &Timeline, window: ClipWindow) -> Vec<Option<&'a TrackedFrame>> {
+    (window.start..window.start + window.len).map(|t| timeline.slots[t].map(|i| &frames[i])).collect()
 }
 
 /// True when `keypoints` has at least one keypoint at or above `threshold`.
@@ -172,6 +245,47 @@ mod tests {
             assert!(covered.iter().all(|&c| c), "total {total}");
             if total > 27 {
                 assert!(w.iter().all(|c| c.len == 27));
+            }
+        }
+    }
+
+    #[test]
+    fn the_planner_gives_plan_clips_slot_by_slot() {
+        for (t_max, overlap) in [(27, 9), (5, 0), (5, 4), (1, 0), (9, 3), (8, 7)] {
+            for total in 0..120 {
+                let mut p = ClipPlanner::new(t_max, overlap);
+                let mut got = Vec::new();
+                // (window, slots seen when it was handed out)
+                let mut issued = Vec::new();
+                let mut finals = Vec::new();
+                for _ in 0..total {
+                    if let Some(w) = p.push_slot() {
+                        got.push(w);
+                        issued.push((w, p.seen()));
+                    }
+                    finals.push((p.final_below(), got.len()));
+                }
+                if let Some(w) = p.finish() {
+                    got.push(w);
+                    issued.push((w, total));
+                }
+                assert_eq!(got, plan_clips(total, t_max, overlap), "t_max {t_max} overlap {overlap} total {total}");
+                // A window is handed out only once all its slots were seen, and no window handed
+                // out later touches a slot that was final before.
+                for (i, &(w, seen)) in issued.iter().enumerate() {
+                    assert!(w.start + w.len <= seen);
+                    for &(below, issued_then) in &finals {
+                        if i >= issued_then {
+                            assert!(w.start >= below, "t_max {t_max} overlap {overlap} total {total}: {w:?} after slots below {below} were final");
+                        }
+                    }
+                }
+                // Memory stays bounded: at most t_max + stride slots are ever not final.
+                let mut q = ClipPlanner::new(t_max, overlap);
+                for _ in 0..total {
+                    q.push_slot();
+                    assert!(q.seen() - q.final_below() <= t_max + (t_max - overlap));
+                }
             }
         }
     }

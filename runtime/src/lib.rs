@@ -2,11 +2,12 @@
 //! crate: it reads only the ONNX file, whose metadata says everything needed.
 //!
 //! The API is three calls: [`Model::load`], [`Model::info`] (describe) and [`Model::lift`]
-//! (tracked 2D keypoints in, metric 3D poses out); [`Model::run`] runs one raw batch.
+//! (tracked 2D keypoints in, metric 3D poses out); [`Model::lift_stream`] is the same lift a
+//! frame at a time in constant memory, and [`Model::run`] runs one raw batch.
 
 mod lift;
 
-pub use lift::{LiftOptions, TooManyPersons};
+pub use lift::{LiftOptions, LiftStream, TooManyPersons};
 
 use potr3d_core::batch::InputBatch;
 use prost::Message;

@@ -1,11 +1,20 @@
 //! Tracked 2D keypoints to metric 3D poses: clips of at most T_max frames, overlapping and
 //! cross-faded at the seams, each run through the model.
+//!
+//! One implementation, streaming: [`LiftStream`] takes frames one at a time and hands back each
+//! output frame as soon as no clip still to come covers it, so it holds at most about
+//! T_max + stride frames whatever the video's length. [`Model::lift`] (a whole tracks file) is
+//! that stream fed with every frame.
 
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
-use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, DenseClip, Timeline};
-use potr3d_core::formats::{CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, Tracks2d, POSES3D_AXES, POSES3D_FORMAT, POSES3D_UNITS};
-use std::collections::HashMap;
+use potr3d_core::camera::{ImageSize, Intrinsics};
+use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, ClipPlanner, ClipWindow, DenseClip, Timeline};
+use potr3d_core::formats::{
+    CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, TrackedFrame, Tracks2d, Tracks2dHeader, MAX_FRAMES, POSES3D_AXES, POSES3D_FORMAT,
+    POSES3D_UNITS,
+};
+use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Default)]
 pub struct LiftOptions {
@@ -26,87 +35,66 @@ pub enum TooManyPersons {
     KeepMostConfident,
 }
 
+/// One timeline slot not yet final: its input frame (`None` in a gap of the frame numbers) and,
+/// per person id, the weighted sum of the joints of the clips run so far and the total weight.
+struct Slot {
+    frame: Option<TrackedFrame>,
+    acc: Vec<(i64, Vec<f32>, f32)>,
+}
+
+/// A lift in progress. Feed frames in increasing frame order with [`LiftStream::push`], then call
+/// [`LiftStream::finish`]; the output frames come back in input order, one per input frame, and
+/// are bit for bit those of lifting the whole file at once: the clips are `plan_clips`'s, run in
+/// the same order and blended with the same weights.
+///
+/// After an error the stream is spent: every later call returns an error.
+pub struct LiftStream<'m> {
+    model: &'m Model,
+    camera: Intrinsics,
+    image: ImageSize,
+    header: Poses3dFile,
+    overlap: usize,
+    too_many: TooManyPersons,
+    planner: ClipPlanner,
+    /// The first and the last frame number pushed.
+    first: Option<u64>,
+    last: Option<u64>,
+    /// The timeline index of `slots[0]`; `slots` runs to the last slot seen.
+    base: usize,
+    slots: VecDeque<Slot>,
+    clips: usize,
+    failed: bool,
+}
+
 impl Model {
-    /// Lifts a whole tracks file. `progress(done, total)` is called after each clip.
-    pub fn lift(&self, tracks: &Tracks2d, opts: &LiftOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<Poses3dFile, RuntimeError> {
-        let info = &self.info;
-        let (k, t_max, thr) = (info.joints.len(), info.t_max, info.mask_threshold);
+    /// Starts a streaming lift of a video whose header (image, camera, fps) is `header`.
+    pub fn lift_stream(&self, header: &Tracks2dHeader, opts: &LiftOptions) -> Result<LiftStream<'_>, RuntimeError> {
+        let t_max = self.info.t_max;
         let overlap = opts.overlap.unwrap_or(t_max / 3);
         if overlap >= t_max {
             return Err(RuntimeError::Input(format!("overlap {overlap} must be below the model's T_max {t_max}")));
         }
-        let timeline = Timeline::new(&tracks.frames).map_err(RuntimeError::Input)?;
-        let windows = plan_clips(timeline.slots.len(), t_max, overlap);
-        // (timeline index, person id) -> (weighted sum of joints, total weight)
-        let mut acc: HashMap<(usize, i64), (Vec<f32>, f32)> = HashMap::new();
-        for (wi, &w) in windows.iter().enumerate() {
-            // Sizes are checked before anything is packed: a crowd is refused (or cut) without
-            // allocating its T x N x K arrays.
-            let ids = DenseClip::slot_ids(&tracks.frames, &timeline, w, thr, &|_| true);
-            if ids.len() > info.n_max && opts.too_many == TooManyPersons::Refuse {
-                return Err(too_many_error(&timeline, w, &ids, info.n_max));
-            }
-            check_clip_size(w.len, ids.len(), k).map_err(RuntimeError::Input)?;
-            let mut clip = DenseClip::pack(&tracks.frames, &timeline, w, k, thr);
-            if clip.n > info.n_max && opts.too_many == TooManyPersons::KeepMostConfident {
-                let mut totals: Vec<(f32, i64)> = clip
-                    .ids
-                    .iter()
-                    .enumerate()
-                    .map(|(slot, &id)| {
-                        let total: f32 = (0..clip.t).map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>()).sum();
-                        (total, id)
-                    })
-                    .collect();
-                totals.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-                let keep: std::collections::HashSet<i64> = totals.iter().take(info.n_max).map(|&(_, id)| id).collect();
-                clip = DenseClip::pack_only(&tracks.frames, &timeline, w, k, thr, &|id| keep.contains(&id));
-            }
-            if clip.n > info.n_max {
-                return Err(too_many_error(&timeline, w, &clip.ids, info.n_max));
-            }
-            if clip.n > 0 {
-                let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
-                let (joints, _) = self.run(&batch)?;
-                for tt in 0..clip.t {
-                    let ti = w.start + tt;
-                    let Some(fi) = timeline.slots[ti] else { continue };
-                    let weight = blend_weight(w, ti, overlap);
-                    for p in &tracks.frames[fi].people {
-                        if !has_valid_keypoint(&p.keypoints, thr) {
-                            continue;
-                        }
-                        let Ok(slot) = clip.ids.binary_search(&p.id) else { continue }; // not kept in this clip
-                        let base = (tt * clip.n + slot) * k * 3;
-                        let e = acc.entry((ti, p.id)).or_insert_with(|| (vec![0.0; k * 3], 0.0));
-                        for (s, v) in e.0.iter_mut().zip(&joints[base..base + k * 3]) {
-                            *s += weight * v;
-                        }
-                        e.1 += weight;
-                    }
-                }
-            }
-            progress(wi + 1, windows.len());
-        }
-        let frames = tracks
-            .frames
-            .iter()
-            .map(|f| {
-                let ti = (f.frame - timeline.first) as usize;
-                let people = f
-                    .people
-                    .iter()
-                    .filter(|p| has_valid_keypoint(&p.keypoints, thr))
-                    .filter_map(|p| {
-                        let (sum, wsum) = acc.get(&(ti, p.id))?;
-                        Some(Person3d { id: p.id, joints: sum.chunks(3).map(|c| [c[0] / wsum, c[1] / wsum, c[2] / wsum]).collect() })
-                    })
-                    .collect();
-                Frame3d { frame: f.frame, people }
-            })
-            .collect();
-        let c = tracks.camera;
-        Ok(Poses3dFile {
+        Ok(LiftStream {
+            model: self,
+            camera: header.camera,
+            image: header.image,
+            header: self.poses_header(header),
+            overlap,
+            too_many: opts.too_many,
+            planner: ClipPlanner::new(t_max, overlap),
+            first: None,
+            last: None,
+            base: 0,
+            slots: VecDeque::new(),
+            clips: 0,
+            failed: false,
+        })
+    }
+
+    /// The `potr3d.poses3d.v1` fields other than the frames for a video with `header`.
+    pub fn poses_header(&self, header: &Tracks2dHeader) -> Poses3dFile {
+        let (info, c) = (&self.info, header.camera);
+        Poses3dFile {
             format: POSES3D_FORMAT.into(),
             joints: info.joints.clone(),
             parents: info.parents.clone(),
@@ -117,23 +105,210 @@ impl Model {
                 fy: c.fy,
                 cx: c.cx,
                 cy: c.cy,
-                width: tracks.image.width,
-                height: tracks.image.height,
-                source: if tracks.camera_defaulted {
+                width: header.image.width,
+                height: header.image.height,
+                source: if header.camera_defaulted {
                     format!("assumed: no camera in the input, focal {} px and the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX)
                 } else {
                     "input".into()
                 },
             },
-            fps: tracks.fps,
+            fps: header.fps,
             model: ModelRecord { name: info.name.clone(), sha256: info.sha256.clone() },
-            frames,
-        })
+            frames: vec![],
+        }
+    }
+
+    /// Lifts a whole tracks file. `progress(done, total)` is called after each clip.
+    pub fn lift(&self, tracks: &Tracks2d, opts: &LiftOptions, progress: &mut dyn FnMut(usize, usize)) -> Result<Poses3dFile, RuntimeError> {
+        let mut stream = self.lift_stream(&tracks.header(), opts)?;
+        // The whole timeline is at hand: check it (the errors of an unordered or absurdly long
+        // input, as the stream would find them only part way) and count the clips.
+        let timeline = Timeline::new(&tracks.frames).map_err(RuntimeError::Input)?;
+        let total = plan_clips(timeline.slots.len(), self.info.t_max, stream.overlap).len();
+        drop(timeline);
+        let mut frames = Vec::with_capacity(tracks.frames.len());
+        let mut reported = 0;
+        for f in &tracks.frames {
+            frames.extend(stream.push(f.clone())?);
+            while reported < stream.clips_run() {
+                reported += 1;
+                progress(reported, total);
+            }
+        }
+        let mut out = stream.header().clone();
+        frames.extend(stream.finish()?);
+        while reported < total {
+            reported += 1;
+            progress(reported, total);
+        }
+        out.frames = frames;
+        Ok(out)
     }
 }
 
-fn too_many_error(timeline: &Timeline, w: potr3d_core::clip::ClipWindow, ids: &[i64], n_max: usize) -> RuntimeError {
-    let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
-    let shown = if ids.len() > 16 { format!("{:?} and {} more", &ids[..16], ids.len() - 16) } else { format!("{ids:?}") };
-    RuntimeError::Input(format!("frames {a} to {b} hold {} persons (ids {shown}); the model takes at most {n_max}", ids.len()))
+impl<'m> LiftStream<'m> {
+    /// The output file's fields other than the frames.
+    pub fn header(&self) -> &Poses3dFile {
+        &self.header
+    }
+
+    /// Clips planned and run so far (clips with nobody in them count, as in the whole-file lift).
+    pub fn clips_run(&self) -> usize {
+        self.clips
+    }
+
+    /// Frames held (the input frames and sums of the slots not yet final).
+    pub fn buffered_slots(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Adds the next input frame; returns the output frames that became final, in order.
+    pub fn push(&mut self, frame: TrackedFrame) -> Result<Vec<Frame3d>, RuntimeError> {
+        if self.failed {
+            return Err(RuntimeError::Input("the lift stopped at an earlier error".into()));
+        }
+        let r = self.push_inner(frame);
+        self.failed = r.is_err();
+        r
+    }
+
+    fn push_inner(&mut self, frame: TrackedFrame) -> Result<Vec<Frame3d>, RuntimeError> {
+        let first = *self.first.get_or_insert(frame.frame);
+        if self.last.is_some_and(|l| frame.frame <= l) {
+            return Err(RuntimeError::Input(format!("frame {} is out of order or repeated: frames must increase", frame.frame)));
+        }
+        if frame.frame - first >= MAX_FRAMES as u64 {
+            return Err(RuntimeError::Input(format!(
+                "frames {first} to {} span more than the {MAX_FRAMES} frames this tool accepts (or are not in increasing order)",
+                frame.frame
+            )));
+        }
+        self.last = Some(frame.frame);
+        let at = (frame.frame - first) as usize;
+        let mut out = Vec::new();
+        while self.planner.seen() < at {
+            self.advance(None, &mut out)?; // a gap in the frame numbers: empty slots
+        }
+        self.advance(Some(frame), &mut out)?;
+        Ok(out)
+    }
+
+    /// Ends the input; returns the remaining output frames.
+    pub fn finish(mut self) -> Result<Vec<Frame3d>, RuntimeError> {
+        if self.failed {
+            return Err(RuntimeError::Input("the lift stopped at an earlier error".into()));
+        }
+        if let Some(w) = self.planner.finish() {
+            self.run(w)?;
+        }
+        let mut out = Vec::new();
+        while let Some(slot) = self.slots.pop_front() {
+            out.extend(self.output(slot));
+        }
+        Ok(out)
+    }
+
+    /// One more timeline slot: runs the regular clip it confirms, then hands out what is final.
+    fn advance(&mut self, frame: Option<TrackedFrame>, out: &mut Vec<Frame3d>) -> Result<(), RuntimeError> {
+        self.slots.push_back(Slot { frame, acc: Vec::new() });
+        if let Some(w) = self.planner.push_slot() {
+            self.run(w)?;
+        }
+        while self.base < self.planner.final_below() {
+            let slot = self.slots.pop_front().expect("final slots are buffered");
+            self.base += 1;
+            out.extend(self.output(slot));
+        }
+        Ok(())
+    }
+
+    /// The output frame of a final slot (none for a gap).
+    fn output(&self, slot: Slot) -> Option<Frame3d> {
+        let thr = self.model.info.mask_threshold;
+        let f = slot.frame?;
+        let people = f
+            .people
+            .iter()
+            .filter(|p| has_valid_keypoint(&p.keypoints, thr))
+            .filter_map(|p| {
+                let (_, sum, wsum) = slot.acc.iter().find(|e| e.0 == p.id)?;
+                Some(Person3d { id: p.id, joints: sum.chunks(3).map(|c| [c[0] / wsum, c[1] / wsum, c[2] / wsum]).collect() })
+            })
+            .collect();
+        Some(Frame3d { frame: f.frame, people })
+    }
+
+    /// Runs clip `w` (all its slots buffered) and adds its weighted output to its slots' sums.
+    fn run(&mut self, w: ClipWindow) -> Result<(), RuntimeError> {
+        let model = self.model;
+        let info = &model.info;
+        let (k, thr) = (info.joints.len(), info.mask_threshold);
+        debug_assert!(w.start >= self.base && w.start + w.len <= self.base + self.slots.len());
+        let window: Vec<Option<&TrackedFrame>> = self.slots.range(w.start - self.base..w.start - self.base + w.len).map(|s| s.frame.as_ref()).collect();
+        // Sizes are checked before anything is packed: a crowd is refused (or cut) without
+        // allocating its T x N x K arrays.
+        let ids = DenseClip::slot_ids_of(&window, thr, &|_| true);
+        if ids.len() > info.n_max && self.too_many == TooManyPersons::Refuse {
+            return Err(self.too_many_error(w, &ids));
+        }
+        check_clip_size(w.len, ids.len(), k).map_err(RuntimeError::Input)?;
+        let mut clip = DenseClip::pack_slots(&window, k, thr, &|_| true);
+        if clip.n > info.n_max && self.too_many == TooManyPersons::KeepMostConfident {
+            let mut totals: Vec<(f32, i64)> = clip
+                .ids
+                .iter()
+                .enumerate()
+                .map(|(slot, &id)| {
+                    let total: f32 = (0..clip.t).map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>()).sum();
+                    (total, id)
+                })
+                .collect();
+            totals.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            let keep: std::collections::HashSet<i64> = totals.iter().take(info.n_max).map(|&(_, id)| id).collect();
+            clip = DenseClip::pack_slots(&window, k, thr, &|id| keep.contains(&id));
+        }
+        if clip.n > info.n_max {
+            return Err(self.too_many_error(w, &clip.ids));
+        }
+        drop(window);
+        if clip.n > 0 {
+            let batch = InputBatch::from_clip(&clip, &self.camera, self.image);
+            let (joints, _) = model.run(&batch)?;
+            for tt in 0..clip.t {
+                let ti = w.start + tt;
+                let Slot { frame, acc } = &mut self.slots[ti - self.base];
+                let Some(f) = frame else { continue };
+                let weight = blend_weight(w, ti, self.overlap);
+                for p in &f.people {
+                    if !has_valid_keypoint(&p.keypoints, thr) {
+                        continue;
+                    }
+                    let Ok(slot) = clip.ids.binary_search(&p.id) else { continue }; // not kept in this clip
+                    let base = (tt * clip.n + slot) * k * 3;
+                    let e = match acc.iter().position(|e| e.0 == p.id) {
+                        Some(i) => &mut acc[i],
+                        None => {
+                            acc.push((p.id, vec![0.0; k * 3], 0.0));
+                            acc.last_mut().expect("just pushed")
+                        }
+                    };
+                    for (s, v) in e.1.iter_mut().zip(&joints[base..base + k * 3]) {
+                        *s += weight * v;
+                    }
+                    e.2 += weight;
+                }
+            }
+        }
+        self.clips += 1;
+        Ok(())
+    }
+
+    fn too_many_error(&self, w: ClipWindow, ids: &[i64]) -> RuntimeError {
+        let first = self.first.unwrap_or(0);
+        let n_max = self.model.info.n_max;
+        let (a, b) = (first + w.start as u64, first + (w.start + w.len - 1) as u64);
+        let shown = if ids.len() > 16 { format!("{:?} and {} more", &ids[..16], ids.len() - 16) } else { format!("{ids:?}") };
+        RuntimeError::Input(format!("frames {a} to {b} hold {} persons (ids {shown}); the model takes at most {n_max}", ids.len()))
+    }
 }
