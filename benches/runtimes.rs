@@ -304,18 +304,29 @@ fn cpu_name() -> String {
         .unwrap_or_else(|| "unknown CPU".into())
 }
 
-/// Peak resident memory (KiB) of one `potr3d` run.
+/// Peak resident memory (KiB) of one `potr3d` run: the child's own high-water mark (VmHWM in
+/// /proc/PID/status, which is per address space), polled every 5 ms until it exits. (The
+/// rusage of a child is not used: on Linux it inherits the parent's peak at fork.)
 fn peak_rss_kib(args: &[&str]) -> Result<(i64, f64)> {
     let t0 = Instant::now();
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).stdout(std::process::Stdio::null()).spawn()?;
-    let mut status = 0;
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // wait4 reports the child's own peak RSS (ru_maxrss, KiB on Linux).
-    let pid = unsafe { libc::wait4(child.id() as i32, &mut status, 0, &mut usage) };
-    if pid < 0 || !libc::WIFEXITED(status) || libc::WEXITSTATUS(status) != 0 {
-        bail!("potr3d {args:?} failed (status {status})");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).stdout(std::process::Stdio::null()).spawn()?;
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut peak = 0i64;
+    let status = loop {
+        if let Ok(text) = std::fs::read_to_string(&status_path) {
+            if let Some(kib) = text.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()) {
+                peak = peak.max(kib);
+            }
+        }
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    if !status.success() {
+        bail!("potr3d {args:?} failed ({status})");
     }
-    Ok((usage.ru_maxrss, t0.elapsed().as_secs_f64()))
+    Ok((peak, t0.elapsed().as_secs_f64()))
 }
 
 fn main() -> Result<()> {
