@@ -486,6 +486,23 @@ fn fuzz_crash_model_loading_c46da26d() {
 }
 
 #[test]
+fn fuzz_timeout_model_loading_7e9c4719() {
+    // Found by fuzz/model_loading (a 10 s timeout): a Transpose with perm [0, 0, 3, 2, 4] kept
+    // tract allocating for about a minute (2 GB resident) before it failed. Now refused at once.
+    let bytes = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/fuzz/model_loading-timeout-7e9c4719.onnx")).unwrap();
+    let started = std::time::Instant::now();
+    let e = Model::from_bytes(&bytes, "slow.onnx", None).err().expect("the timeout input loaded").to_string();
+    eprintln!("[api] {e}");
+    assert!(e.contains("node transpose_84_node (Transpose) has attribute perm = [0, 0, 3, 2, 4], not a permutation"), "{e}");
+    assert!(started.elapsed().as_secs_f64() < 2.0);
+    // A repeated reduction axis is refused the same way.
+    let mut m = decode();
+    let node = m.graph.as_mut().unwrap().node.iter_mut().find(|n| n.op_type == "ReduceMax").unwrap();
+    node.attribute.iter_mut().filter(|a| a.name == "axes").for_each(|a| a.ints = vec![1, 1]);
+    assert!(refused_model(&m).contains("axes = [1, 1], with a repeated axis"));
+}
+
+#[test]
 fn model_axis_beyond_the_tensor_rank_is_an_error_not_a_panic() {
     // An axis inside the range the pre-check allows but beyond the tensor's rank reaches tract;
     // whatever tract does with it (an error, or a panic caught by the runtime) comes back as an

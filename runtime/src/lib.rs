@@ -189,6 +189,15 @@ impl Model {
                         return Err(format!("node {} ({}) has attribute {} = {v}, outside the ranks potr3d exports", n.name, n.op_type, a.name));
                     }
                 }
+                // A repeated axis (fuzzing found `perm` [0, 0, 3, 2, 4]) sends tract into a
+                // minute of allocation before it fails.
+                let mut sorted = a.ints.clone();
+                sorted.sort_unstable();
+                let repeated = sorted.windows(2).any(|w| w[0] == w[1]);
+                let not_permutation = a.name == "perm" && sorted.iter().enumerate().any(|(i, &v)| v != i as i64);
+                if matches!(a.name.as_str(), "axes" | "perm") && (repeated || not_permutation) {
+                    return Err(format!("node {} ({}) has attribute {} = {:?}, {}", n.name, n.op_type, a.name, a.ints, if a.name == "perm" { "not a permutation" } else { "with a repeated axis" }));
+                }
             }
         }
         let json = |k: &str| -> std::result::Result<serde_json::Value, String> { serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}")) };
