@@ -173,7 +173,9 @@ impl Trainer {
             if (TrainConfig { steps: cfg.steps, ..stored.clone() }) != cfg {
                 return Err(file_err(&cfg_path, "the stored training config differs from the one given (only steps may change on resume)".into()));
             }
-            Self::load_checkpoint(cfg.clone(), &ckpt, train, val, device)?
+            let t = Self::load_checkpoint(cfg.clone(), &ckpt, train, val, device)?;
+            recover_run_folder(dir, t.step)?;
+            t
         } else {
             let initial = Lifter::random(&cfg.model, cfg.seed, &device)?;
             let model = TrainableLifter::new(&initial, &device)?;
@@ -276,6 +278,35 @@ impl Trainer {
         writeln!(f, "{}", serde_json::to_string(line).expect("log line serialises"))
             .map_err(|e| ModelError::File { path: path.display().to_string(), problem: e.to_string() })
     }
+}
+
+/// Puts a run folder back to the state of its last checkpoint (`step`) before a resume: a run
+/// killed mid-write leaves `.NAME.tmp-PID-N` files of interrupted atomic writes, a partial last
+/// line in `log.jsonl`, and log lines of steps after the checkpoint that the resumed run will
+/// do (and log) again. The log is rewritten atomically with only its whole lines up to `step`.
+pub fn recover_run_folder(dir: &Path, step: u64) -> Result<()> {
+    let file_err = |p: &Path, m: String| ModelError::File { path: p.display().to_string(), problem: m };
+    let entries = std::fs::read_dir(dir).map_err(|e| file_err(dir, format!("cannot list the run folder: {e}")))?;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().to_string();
+        if name.starts_with('.') && name.contains(".tmp-") {
+            std::fs::remove_file(e.path()).map_err(|err| file_err(&e.path(), format!("cannot remove a stale temporary file: {err}")))?;
+        }
+    }
+    let log = dir.join("log.jsonl");
+    let Ok(text) = std::fs::read_to_string(&log) else { return Ok(()) };
+    let kept: String = text
+        .split_inclusive('\n')
+        .filter(|l| l.ends_with('\n'))
+        .filter(|l| match serde_json::from_str::<LogLine>(l) {
+            Ok(LogLine::Step { step: s, .. }) | Ok(LogLine::Val { step: s, .. }) => s <= step,
+            Err(_) => false,
+        })
+        .collect();
+    if kept.len() != text.len() {
+        write_atomic(&log, kept.as_bytes()).map_err(|e| file_err(&log, e.to_string()))?;
+    }
+    Ok(())
 }
 
 /// Lifts `clips` with `lifter` (inference) and returns (all joints, occluded joints) metrics.

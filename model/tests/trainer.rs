@@ -90,3 +90,44 @@ fn validation_uses_whole_held_out_motions() {
     b.sort();
     assert_eq!(a, b);
 }
+
+/// A run killed mid-write: a stale temporary file, log lines past the checkpoint and a partial
+/// last line. Resuming puts the folder back to the checkpoint's state.
+#[test]
+fn resume_cleans_what_a_killed_run_left() {
+    use potr3d_model::trainer::LogLine;
+    let dir = std::env::temp_dir().join(format!("potr3d-trainer-recover-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut t = Trainer::open(config(20), motions(), &dir, false).unwrap();
+    let line = |step: u64| LogLine::Step { step, loss: 1.0, mpjpe_mm: 1.0, mpjve_mm: 1.0, lr: 1e-4, grad_norm: 1.0, step_s: 0.1 };
+    for _ in 0..3 {
+        t.train_one().unwrap();
+        t.append_log(&line(t.step)).unwrap();
+    }
+    t.save_checkpoint().unwrap();
+    for _ in 0..2 {
+        t.train_one().unwrap();
+        t.append_log(&line(t.step)).unwrap();
+    }
+    drop(t);
+    let log = dir.join("log.jsonl");
+    let mut text = std::fs::read_to_string(&log).unwrap();
+    assert_eq!(text.lines().count(), 5);
+    text.push_str("{\"step\":6,\"loss\":1.0,\"mpj"); // killed mid-append
+    std::fs::write(&log, &text).unwrap();
+    let stale = dir.join(".last.ckpt.safetensors.tmp-999999-0");
+    std::fs::write(&stale, b"half a checkpoint").unwrap();
+
+    let t = Trainer::open(config(20), motions(), &dir, true).unwrap();
+    assert_eq!(t.step, 3);
+    assert!(!stale.exists(), "the stale temporary file is removed");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let steps: Vec<u64> = text
+        .lines()
+        .map(|l| match serde_json::from_str::<LogLine>(l).unwrap() {
+            LogLine::Step { step, .. } | LogLine::Val { step, .. } => step,
+        })
+        .collect();
+    assert_eq!(steps, vec![1, 2, 3], "only whole lines up to the checkpoint's step remain");
+    std::fs::remove_dir_all(&dir).ok();
+}
