@@ -6,8 +6,8 @@ import os
 import sys
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "experiments", "ablations", "results")
-BLOCKS = [("full", "full model (SPST + IPST + SJTT)"), ("no-ipst", "without IPST"), ("no-sjtt", "without SJTT")]
-AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + PR + GPT"), ("full", "PT + PR + GPT + GPR (all four)")]
+BLOCKS = [("full", "full model (SPST + IPST + SJTT)"), ("full-seed2", "full model, seed 2 (run-to-run spread)"), ("no-ipst", "without IPST"), ("no-sjtt", "without SJTT")]
+AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + PR + GPT"), ("full", "PT + PR + GPT + GPR (all four)"), ("full-seed2", "all four, seed 2")]
 COLUMNS = [("mpjpe_abs_mm", "MPJPE abs"), ("mpjpe_rel_mm", "MPJPE rel"), ("mpjve_abs_mm", "MPJVE abs"), ("mpjve_rel_mm", "MPJVE rel"), ("pck_abs", "PCK_abs %"), ("pck_rel", "PCK_rel %")]
 
 
