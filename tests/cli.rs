@@ -1,21 +1,12 @@
 //! The `potr3d` command line end to end: export, describe, lift, and its errors.
 
 mod common;
+use common::{ok, potr3d};
 
 use potr3d_core::formats::{Poses3dFile, Tracks2dFile, POSES3D_FORMAT};
 use potr3d_core::BODY15;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn potr3d(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).output().expect("runs potr3d")
-}
-
-fn ok(out: &Output) -> String {
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "potr3d failed: {text}");
-    text
-}
+use std::process::Output;
 
 fn fails_with(out: &Output, want: &str) {
     let err = String::from_utf8_lossy(&out.stderr);

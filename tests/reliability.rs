@@ -10,13 +10,12 @@ mod bvh;
 use potr3d_runtime::Model;
 use prost::Message;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 use std::sync::OnceLock;
 use tract_onnx::pb;
 
-fn potr3d(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).output().expect("runs potr3d")
-}
+mod common;
+use common::{ok, potr3d};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("potr3d-reliability-{}-{name}", std::process::id()));
@@ -26,12 +25,6 @@ fn scratch(name: &str) -> PathBuf {
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "potr3d failed: {text}");
-    text
 }
 
 /// A failed run: exit code `code`, `want` in stderr, no panic.

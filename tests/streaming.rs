@@ -6,6 +6,7 @@
 //! a bounded number of frames.
 
 mod common;
+use common::{ok, potr3d};
 
 use candle_core::Device;
 use potr3d_core::batch::InputBatch;
@@ -16,7 +17,6 @@ use potr3d_model::{Config, Lifter};
 use potr3d_runtime::{LiftOptions, Model, RuntimeError, TooManyPersons};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 /// The whole-file lift as `runtime/src/lift.rs` had it before streaming (commit 23d0152),
@@ -315,16 +315,6 @@ fn unordered_frames_are_refused_by_the_stream_as_by_the_timeline() {
 
 // ---------------------------------------------------------------------------------------------
 // The CLI: streamed reader and writer.
-
-fn potr3d(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).output().expect("runs potr3d")
-}
-
-fn ok(out: &Output) -> String {
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "potr3d failed: {text}");
-    text
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

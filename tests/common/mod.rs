@@ -10,6 +10,18 @@ use potr3d_core::batch::InputBatch;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+/// Runs the potr3d binary of this build.
+pub fn potr3d(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_potr3d")).args(args).output().expect("runs potr3d")
+}
+
+/// The output of a run that must succeed (stdout and stderr together).
+pub fn ok(out: &std::process::Output) -> String {
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "potr3d failed: {text}");
+    text
+}
+
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("potr3d-tests-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
