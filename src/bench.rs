@@ -40,7 +40,7 @@ pub enum BenchCommand {
         /// Threads for candle's matmuls and the data engine.
         #[arg(long, default_value_t = 1)]
         threads: usize,
-        /// Internal: time only this path ("naive" or "fused") and print JSON.
+        /// Internal: time only this path ("naive", "fused-ops" or "fused-blocks") and print JSON.
         #[arg(long, hide = true)]
         only: Option<String>,
     },
@@ -106,7 +106,30 @@ struct StepTimes {
 }
 
 /// Times `steps` training steps of one path (after one warm-up step) on the same seeded batches.
-fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], fused: bool, seed: u64) -> Result<StepTimes> {
+/// The training paths the bench compares, each one lever further than the last.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TrainPath {
+    /// `CandleGraph`: the reference composition of candle ops.
+    Naive,
+    /// `FastCandleGraph` with whole-block fusion off: LayerNorm, GELU, attention and linear
+    /// layers as fused ops, the blocks composed of them.
+    FusedOps,
+    /// `FastCandleGraph` as the trainer uses it: each transformer block one fused op.
+    FusedBlocks,
+}
+
+impl TrainPath {
+    fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "naive" => TrainPath::Naive,
+            "fused-ops" => TrainPath::FusedOps,
+            "fused" | "fused-blocks" => TrainPath::FusedBlocks,
+            other => bail!("--only: unknown path {other:?} (naive, fused-ops, fused-blocks)"),
+        })
+    }
+}
+
+fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], path: TrainPath, seed: u64) -> Result<StepTimes> {
     use potr3d_model::train::{train_step_with, AdamW, StepOptions, TrainableLifter};
     let dev = candle_core::Device::Cpu;
     let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
@@ -116,10 +139,10 @@ fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], fused: b
     for (s, b) in batches.iter().enumerate() {
         let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
         let t0 = std::time::Instant::now();
-        let st = if fused {
-            train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?
-        } else {
-            train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?
+        let st = match path {
+            TrainPath::Naive => train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?,
+            TrainPath::FusedOps => train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng).with_fused_blocks(false), o)?,
+            TrainPath::FusedBlocks => train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?,
         };
         let dt = t0.elapsed().as_secs_f64();
         if s > 0 {
@@ -148,7 +171,8 @@ fn candle_matmul_peak() -> Result<f64> {
 
 /// `potr3d bench train`: the naive candle path with glibc's default allocator (timed in a child
 /// process, since the allocator is tuned at start-up), the naive path with the tuned allocator,
-/// and the fused path, on the same batches, with `threads` threads for candle's matmuls.
+/// the fused ops, and the fused blocks the trainer uses, on the same batches, with `threads`
+/// threads for candle's matmuls and the fused kernels.
 fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64, threads: usize, only: Option<String>) -> Result<()> {
     use potr3d_model::train::TrainBatch;
     if batch == 0 || steps == 0 || threads == 0 {
@@ -168,7 +192,7 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
         .collect::<Result<_>>()?;
     if let Some(path) = only {
         // Child mode: one path, its medians as JSON on stdout.
-        let times = time_path(&cfg, &batches, path == "fused", seed)?;
+        let times = time_path(&cfg, &batches, TrainPath::parse(&path)?, seed)?;
         println!("{}", serde_json::to_string(&times)?);
         return Ok(());
     }
@@ -185,8 +209,9 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
     let baseline: StepTimes = serde_json::from_slice(&out.stdout)?;
     let rows = [
         ("naive candle, glibc default allocator", baseline),
-        ("naive candle, tuned allocator", time_path(&cfg, &batches, false, seed)?),
-        ("fused ops + tuned allocator", time_path(&cfg, &batches, true, seed)?),
+        ("naive candle, tuned allocator", time_path(&cfg, &batches, TrainPath::Naive, seed)?),
+        ("+ fused ops (LayerNorm, GELU, attention, linear)", time_path(&cfg, &batches, TrainPath::FusedOps, seed)?),
+        ("+ fused blocks (one op per transformer block)", time_path(&cfg, &batches, TrainPath::FusedBlocks, seed)?),
     ];
     let peak = candle_matmul_peak()?;
     let flops = 3.0 * batch as f64 * cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64;

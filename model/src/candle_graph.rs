@@ -29,10 +29,16 @@ impl CandleGraph {
     /// A 0/1 mask scaled by 1 / (1 - p), drawn from our generator (candle's own CPU random
     /// source cannot be seeded).
     fn keep_mask(&mut self, shape: &[usize], p: f64) -> GResult<Tensor> {
-        let n: usize = shape.iter().product();
-        let scale = (1.0 / (1.0 - p)) as f32;
-        let v: Vec<f32> = (0..n).map(|_| if self.rng.bernoulli(p) { 0.0 } else { scale }).collect();
+        let mut v = vec![0f32; shape.iter().product()];
+        self.fill_keep_mask(&mut v, p);
         Ok(Tensor::from_vec(v, shape, &self.device)?)
+    }
+
+    /// Fills `out` with the values `keep_mask` would draw (same generator, same order), for
+    /// fused kernels that apply dropout themselves. One draw from the generator per mask; the
+    /// values come from a counter-based hash of that draw (`fast::mask`).
+    pub(crate) fn fill_keep_mask(&mut self, out: &mut [f32], p: f64) {
+        crate::fast::mask::fill_keep_mask(out, p, || self.rng.next_u64());
     }
 }
 

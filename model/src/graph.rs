@@ -97,6 +97,13 @@ pub trait Graph {
     /// dropped with probability `p`; the identity outside training.
     fn drop_path(&mut self, x: &Self::T, p: f64) -> GResult<Self::T>;
 
+    /// A whole transformer block in one piece, attending over axis `seq_axis` of `x` (the
+    /// block's other axes are per token), where the target has a fused form of it; `None` (the
+    /// default) makes the caller compose the block from the operations here.
+    fn fused_block(&mut self, _block: &crate::lifter::Block, _x: &Self::T, _bias: Option<&Self::T>, _seq_axis: usize) -> GResult<Option<Self::T>> {
+        Ok(None)
+    }
+
     /// Multi-head scaled dot-product attention over axis -2 of `q`, `k`, `v` ([..., S, D]),
     /// with an optional additive `bias` broadcastable to the scores [..., H, S, S].
     /// Provided in terms of the primitives above so every target computes the same thing;

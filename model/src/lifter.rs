@@ -115,8 +115,30 @@ impl Block {
         })
     }
 
+    /// Everything a fused form of the block needs (`fast::block`).
+    pub fn parts(&self) -> BlockParts<'_> {
+        let a = &self.attn;
+        BlockParts {
+            params: [
+                &self.norm1.gamma, &self.norm1.beta, &a.q.weight, &a.q.bias, &a.k.weight, &a.k.bias, &a.v.weight, &a.v.bias, &a.out.weight, &a.out.bias,
+                &self.norm2.gamma, &self.norm2.beta, &self.mlp.fc1.weight, &self.mlp.fc1.bias, &self.mlp.fc2.weight, &self.mlp.fc2.bias,
+            ],
+            dim: a.dim,
+            hidden: self.mlp.fc1.bias.value.elem_count(),
+            heads: a.heads,
+            eps: self.norm1.eps,
+            attn_dropout: a.dropout,
+            mlp_dropout: self.mlp.dropout,
+            drop_path: self.drop_path,
+        }
+    }
+
     /// x: [B, ..., S, D]
     pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
+        let seq_axis = g.rank(x) - 2;
+        if let Some(y) = g.fused_block(self, x, bias, seq_axis)? {
+            return Ok(y);
+        }
         let h = g.layer_norm(x, &self.norm1)?;
         let h = self.attn.forward(g, &h, bias)?;
         let h = g.drop_path(&h, self.drop_path)?;
@@ -126,6 +148,19 @@ impl Block {
         let h = g.drop_path(&h, self.drop_path)?;
         g.add(&x, &h)
     }
+}
+
+/// A block's parameters in the fused block's order (LN1 gamma, beta; q, k, v, out weight and
+/// bias; LN2 gamma, beta; fc1, fc2 weight and bias), its sizes and its dropout rates.
+pub struct BlockParts<'a> {
+    pub params: [&'a Param; 16],
+    pub dim: usize,
+    pub hidden: usize,
+    pub heads: usize,
+    pub eps: f64,
+    pub attn_dropout: f64,
+    pub mlp_dropout: f64,
+    pub drop_path: f64,
 }
 
 /// One layer: SPST (over the K joints of a person in a frame), IPST (over all N*K tokens of a
@@ -167,9 +202,13 @@ impl Layer {
             }
             None => x,
         };
-        // SJTT: [B, T, N, K, D] -> [B, N, K, T, D], attention over T.
+        // SJTT: [B, T, N, K, D] -> [B, N, K, T, D], attention over T. A fused block attends
+        // over axis 1 in place and needs neither transpose.
         match &self.sjtt {
             Some(sjtt) => {
+                if let Some(y) = g.fused_block(sjtt, &x, None, 1)? {
+                    return Ok(y);
+                }
                 let xt = g.transpose(&x, &[0, 2, 3, 1, 4])?;
                 let xt = sjtt.forward(g, &xt, None)?;
                 // [B, N, K, T, D] -> [B, T, N, K, D]

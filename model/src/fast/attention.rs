@@ -94,7 +94,7 @@ pub(super) struct BiasSpec {
 }
 
 impl BiasSpec {
-    fn new(bias: &Tensor, lead: &[usize], geo: &Geometry) -> Result<Self> {
+    pub(super) fn new(bias: &Tensor, lead: &[usize], geo: &Geometry) -> Result<Self> {
         let mut scores: Vec<usize> = lead.to_vec();
         scores.extend([geo.heads, geo.seq, geo.seq]);
         let view = bias.detach().broadcast_as(scores.as_slice())?;
@@ -144,7 +144,7 @@ pub(super) struct Scratch {
 }
 
 impl Scratch {
-    fn new(geo: &Geometry) -> Self {
+    pub(super) fn new(geo: &Geometry) -> Self {
         let (sp, dh) = (geo.padded(), geo.dh);
         let z = |n: usize| vec![0f32; n];
         Scratch { qs: z(sp * dh), ks: z(sp * dh), kt: z(sp * dh), vs: z(sp * dh), vt: z(sp * dh), p: z(geo.seq * sp), dp: z(geo.seq * sp), dout: z(sp * dh), dk: z(sp * dh), dv: z(sp * dh), rowstat: z(geo.seq) }
@@ -367,6 +367,28 @@ fn run_bwd<const DH: usize>(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f
     }
     let _ = portable;
     bwd_block::<DH>(job, dout, dq, dk, dv, sc)
+}
+
+/// The forward of one outer block (`job.q` etc. are that block), for callers outside this file.
+pub(super) fn fwd_outer(job: &Job, out: &mut [f32], sc: &mut Scratch) {
+    dispatch_dh!(job.geo.dh, run_fwd, job, out, sc, false)
+}
+
+/// The backward of one outer block.
+pub(super) fn bwd_outer(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32], sc: &mut Scratch) {
+    dispatch_dh!(job.geo.dh, run_bwd, job, dout, dq, dk, dv, sc, false)
+}
+
+/// The bias's data, read through a `BiasSpec`'s view (the guard must outlive the rows).
+pub(super) fn bias_guard(spec: &BiasSpec) -> candle_core::StorageRef<'_> {
+    spec.view.storage_and_layout().0
+}
+
+pub(super) fn bias_slice(storage: &Storage) -> Result<&[f32]> {
+    match storage {
+        Storage::Cpu(CpuStorage::F32(v)) => Ok(v.as_slice()),
+        _ => bail!("{NAME}: the bias must be f32 on the CPU"),
+    }
 }
 
 /// Head dims the fused kernel is compiled for.

@@ -27,7 +27,7 @@ struct GeluOp {
 }
 
 multiversion! {
-    fn fwd(x: &[f32], y: &mut [f32]) {
+    pub(super) fn fwd(x: &[f32], y: &mut [f32]) {
         for (o, &v) in y.iter_mut().zip(x) {
             *o = 0.5 * v * (1.0 + simd::erf(v * std::f32::consts::FRAC_1_SQRT_2));
         }
@@ -35,7 +35,7 @@ multiversion! {
 }
 
 multiversion! {
-    fn bwd_kernel(x: &[f32], dy: &[f32], density: f32, dx: &mut [f32]) {
+    pub(super) fn bwd_kernel(x: &[f32], dy: &[f32], density: f32, dx: &mut [f32]) {
         for ((o, &v), &g) in dx.iter_mut().zip(x).zip(dy) {
             let cdf = 0.5 * (1.0 + simd::erf(v * std::f32::consts::FRAC_1_SQRT_2));
             let pdf = FRAC_1_SQRT_2PI * simd::exp(-0.5 * v * v);

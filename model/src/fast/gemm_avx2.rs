@@ -15,9 +15,15 @@ const M_BLOCK: usize = 128;
 
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn tile<const R: usize, const NB: usize>(x: *const f32, b: *const f32, bias: *const f32, y: *mut f32, k: usize, n: usize, c0: usize) {
+unsafe fn tile<const R: usize, const NB: usize, const ACC: bool>(x: *const f32, b: *const f32, bias: *const f32, y: *mut f32, k: usize, n: usize, c0: usize) {
     let mut acc = [[_mm256_setzero_ps(); NB]; R];
-    if !bias.is_null() {
+    if ACC {
+        for (r, a) in acc.iter_mut().enumerate() {
+            for (c, v) in a.iter_mut().enumerate() {
+                *v = _mm256_loadu_ps(y.add(r * n + c0 + 8 * c));
+            }
+        }
+    } else if !bias.is_null() {
         for c in 0..NB {
             let v = _mm256_loadu_ps(bias.add(c0 + 8 * c));
             for a in acc.iter_mut() {
@@ -47,14 +53,14 @@ unsafe fn tile<const R: usize, const NB: usize>(x: *const f32, b: *const f32, bi
 
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn row_block<const R: usize>(x: *const f32, b: *const f32, bias: *const f32, y: *mut f32, k: usize, n: usize) {
+unsafe fn row_block<const R: usize, const ACC: bool>(x: *const f32, b: *const f32, bias: *const f32, y: *mut f32, k: usize, n: usize) {
     let mut c0 = 0;
     while c0 + 16 <= n {
-        tile::<R, 2>(x, b, bias, y, k, n, c0);
+        tile::<R, 2, ACC>(x, b, bias, y, k, n, c0);
         c0 += 16;
     }
     if c0 < n {
-        tile::<R, 1>(x, b, bias, y, k, n, c0);
+        tile::<R, 1, ACC>(x, b, bias, y, k, n, c0);
     }
 }
 
@@ -64,6 +70,21 @@ unsafe fn row_block<const R: usize>(x: *const f32, b: *const f32, bias: *const f
 /// The CPU must have AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn rows_times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize) {
+    rows_times_impl::<false>(x, b, bias, y, k, n)
+}
+
+/// `y += x b` for x [m, k], b [k, n], y [m, n], all contiguous.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn rows_times_acc(x: &[f32], b: &[f32], y: &mut [f32], k: usize, n: usize) {
+    rows_times_impl::<true>(x, b, None, y, k, n)
+}
+
+#[inline]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rows_times_impl<const ACC: bool>(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize) {
     assert!(n % 8 == 0 && k > 0 && b.len() == k * n && x.len() % k == 0);
     let m = x.len() / k;
     assert!(y.len() == m * n && bias.is_none_or(|v| v.len() == n));
@@ -71,11 +92,11 @@ pub(super) unsafe fn rows_times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &
     let bias = bias.map_or(std::ptr::null(), |v| v.as_ptr());
     let mut r = 0;
     while r + MB <= m {
-        row_block::<MB>(xp.add(r * k), bp, bias, yp.add(r * n), k, n);
+        row_block::<MB, ACC>(xp.add(r * k), bp, bias, yp.add(r * n), k, n);
         r += MB;
     }
     while r < m {
-        row_block::<1>(xp.add(r * k), bp, bias, yp.add(r * n), k, n);
+        row_block::<1, ACC>(xp.add(r * k), bp, bias, yp.add(r * n), k, n);
         r += 1;
     }
 }

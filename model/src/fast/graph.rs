@@ -3,25 +3,66 @@
 //! generator included) is the inner [`CandleGraph`]'s, so a training run draws the same masks in
 //! the same order.
 
-use super::{attention, gelu, layer_norm, linear};
+use super::block::{self as fused, BlockShape};
+use super::{attention, gelu, layer_norm, linear, pool, rows};
 use crate::candle_graph::CandleGraph;
+use crate::lifter::Block;
 use crate::graph::{scaled_dot_product_attention, Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
 use candle_core::{Device, Tensor};
 use potr3d_core::rng::Rng;
 
 pub struct FastCandleGraph {
     pub inner: CandleGraph,
+    /// Run each transformer block as one fused op (`fast::block`) where it applies; off, the
+    /// blocks are composed of the per-layer fused ops (a lever the training bench measures).
+    pub fused_blocks: bool,
 }
 
 impl FastCandleGraph {
     /// Inference: dropout and drop path off.
     pub fn inference(device: &Device) -> Self {
-        FastCandleGraph { inner: CandleGraph::inference(device) }
+        FastCandleGraph { inner: CandleGraph::inference(device), fused_blocks: true }
     }
 
     /// Training: dropout and drop path on, their masks drawn from `rng` (as `CandleGraph`).
     pub fn training(device: &Device, rng: Rng) -> Self {
-        FastCandleGraph { inner: CandleGraph::training(device, rng) }
+        FastCandleGraph { inner: CandleGraph::training(device, rng), fused_blocks: true }
+    }
+
+    /// The same graph with whole-block fusion switched on or off.
+    pub fn with_fused_blocks(mut self, on: bool) -> Self {
+        self.fused_blocks = on;
+        self
+    }
+
+    /// One residual branch's multipliers for a block input of `n` values and `batch` items:
+    /// its dropout mask times its drop-path mask, drawn in the reference's order (dropout
+    /// first); `None` outside training or with both rates 0.
+    fn branch_mask(&mut self, n: usize, batch: usize, dropout: f64, drop_path: f64) -> Option<Vec<f32>> {
+        if !self.inner.train {
+            return None;
+        }
+        let drop = (dropout > 0.0).then(|| {
+            let mut v = pool::take(n);
+            self.inner.fill_keep_mask(&mut v, dropout);
+            v
+        });
+        if drop_path <= 0.0 {
+            return drop;
+        }
+        let mut path = vec![0f32; batch];
+        self.inner.fill_keep_mask(&mut path, drop_path);
+        let mut m = drop.unwrap_or_else(|| {
+            let mut v = pool::take(n);
+            v.fill(1.0);
+            v
+        });
+        for (item, scale) in m.chunks_mut(n / batch).zip(&path) {
+            for v in item {
+                *v *= *scale;
+            }
+        }
+        Some(m)
     }
 
     pub fn rng(&self) -> &Rng {
@@ -64,6 +105,13 @@ impl Graph for FastCandleGraph {
         self.inner.expand_like(x, like)
     }
     fn add(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
+        // A row-broadcast operand (positional encodings, biases) gets its gradient in one pass.
+        if self.fused(a) && self.fused(b) && a.elem_count() != b.elem_count() {
+            let (big, small) = if a.elem_count() > b.elem_count() { (a, b) } else { (b, a) };
+            if let Some(y) = rows::add_rows(big, small)? {
+                return Ok(y);
+            }
+        }
         self.inner.add(a, b)
     }
     fn sub(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
@@ -94,6 +142,15 @@ impl Graph for FastCandleGraph {
         self.inner.to_f32(cond)
     }
     fn select(&mut self, cond: &Tensor, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
+        // One flag per row of `a` and a row-broadcast `b` (the mask token).
+        let r = a.rank();
+        let per_row = r >= 1 && cond.rank() == r && cond.dims()[..r - 1] == a.dims()[..r - 1] && cond.dims()[r - 1] == 1;
+        if per_row && cond.dtype() == candle_core::DType::U8 && self.fused(a) && self.fused(b) && b.elem_count() < a.elem_count() {
+            let flags = cond.flatten_all()?.to_vec1::<u8>()?.into_iter().map(|v| v != 0).collect();
+            if let Some(y) = rows::select_rows(flags, a, b)? {
+                return Ok(y);
+            }
+        }
         self.inner.select(cond, a, b)
     }
     fn linear(&mut self, x: &Tensor, p: &LinearParams) -> GResult<Tensor> {
@@ -123,6 +180,30 @@ impl Graph for FastCandleGraph {
     }
     fn drop_path(&mut self, x: &Tensor, p: f64) -> GResult<Tensor> {
         self.inner.drop_path(x, p)
+    }
+
+    fn fused_block(&mut self, block: &Block, x: &Tensor, bias: Option<&Tensor>, seq_axis: usize) -> GResult<Option<Tensor>> {
+        let parts = block.parts();
+        let shape = BlockShape { dim: parts.dim, hidden: parts.hidden, heads: parts.heads, eps: parts.eps as f32 };
+        let usable = self.fused_blocks
+            && self.fused(x)
+            && x.rank() >= 3
+            && seq_axis >= 1
+            && seq_axis + 1 < x.rank()
+            && (bias.is_none() || seq_axis + 2 == x.rank())
+            && x.dim(candle_core::D::Minus1)? == parts.dim
+            && x.dim(0)? > 0
+            && shape.supported()
+            && parts.params.iter().all(|p| self.fused(&p.value))
+            && bias.is_none_or(|b| self.fused(b));
+        if !usable {
+            return Ok(None);
+        }
+        let params = fused::flat_params(&parts.params.map(|p| &p.value))?;
+        let (n, batch) = (x.elem_count(), x.dim(0)?);
+        let m1 = self.branch_mask(n, batch, parts.attn_dropout, parts.drop_path);
+        let m2 = self.branch_mask(n, batch, parts.mlp_dropout, parts.drop_path);
+        Ok(Some(fused::block(x, &params, shape, bias, seq_axis, [m1, m2])?))
     }
 
     fn attention(&mut self, q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>, heads: usize, dim: usize) -> GResult<Tensor> {

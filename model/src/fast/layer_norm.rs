@@ -37,7 +37,7 @@ struct LayerNormOp {
 }
 
 multiversion! {
-    fn fwd_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+    pub(super) fn fwd_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
         let c = gamma.len();
         let inv_c = 1.0 / c as f32;
         for (xr, yr) in x.chunks_exact(c).zip(y.chunks_exact_mut(c)) {
@@ -54,7 +54,7 @@ multiversion! {
 }
 
 multiversion! {
-    fn bwd_rows(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32], scratch: &mut [f32]) {
+    pub(super) fn bwd_rows(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32], scratch: &mut [f32]) {
         let c = gamma.len();
         let inv_c = 1.0 / c as f32;
         let (xhat, g) = scratch.split_at_mut(c);

@@ -99,7 +99,7 @@ multiversion! {
 }
 
 multiversion! {
-    fn column_sums(g: &[f32], acc: &mut [f32]) {
+    pub(super) fn column_sums(g: &[f32], acc: &mut [f32]) {
         let n = acc.len();
         for row in g.chunks_exact(n) {
             for (a, v) in acc.iter_mut().zip(row) {

@@ -8,6 +8,7 @@
 //! graph falls back to the reference composition instead).
 
 pub mod attention;
+pub mod block;
 #[cfg(target_arch = "x86_64")]
 mod attention_avx2;
 pub mod gelu;
@@ -16,7 +17,10 @@ mod gemm_avx2;
 mod graph;
 pub mod layer_norm;
 pub mod linear;
+pub mod mask;
 pub mod par;
+pub mod pool;
+pub mod rows;
 pub mod prof;
 pub(crate) mod simd;
 mod storage;

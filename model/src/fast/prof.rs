@@ -14,12 +14,25 @@ pub enum Slot {
     GeluBwd,
     AttentionFwd,
     AttentionBwd,
+    BlockFwd,
+    BlockBwd,
 }
 
-pub const SLOTS: [Slot; 8] = [Slot::LinearFwd, Slot::LinearBwd, Slot::LayerNormFwd, Slot::LayerNormBwd, Slot::GeluFwd, Slot::GeluBwd, Slot::AttentionFwd, Slot::AttentionBwd];
+pub const SLOTS: [Slot; 10] = [
+    Slot::LinearFwd,
+    Slot::LinearBwd,
+    Slot::LayerNormFwd,
+    Slot::LayerNormBwd,
+    Slot::GeluFwd,
+    Slot::GeluBwd,
+    Slot::AttentionFwd,
+    Slot::AttentionBwd,
+    Slot::BlockFwd,
+    Slot::BlockBwd,
+];
 
-static NANOS: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
-static CALLS: [AtomicU64; 8] = [const { AtomicU64::new(0) }; 8];
+static NANOS: [AtomicU64; SLOTS.len()] = [const { AtomicU64::new(0) }; SLOTS.len()];
+static CALLS: [AtomicU64; SLOTS.len()] = [const { AtomicU64::new(0) }; SLOTS.len()];
 
 pub(crate) struct Timer {
     slot: Slot,

@@ -1,0 +1,649 @@
+//! A whole pre-norm transformer block as one candle custom op with a hand-written backward:
+//!
+//! ```text
+//! h1 = LN1(x); q, k, v = h1 Wq^T + bq, ...; a = attention(q, k, v, bias)
+//! x1 = x + m1 * (a Wo^T + bo)                      (m1: dropout and drop-path multipliers)
+//! h2 = LN2(x1); f1 = h2 W1^T + b1; g = GELU(f1)
+//! y  = x1 + m2 * (g W2^T + b2)
+//! ```
+//!
+//! exactly `lifter::Block::forward` (checked against it, gradients included, in
+//! `model/tests/fast_ops.rs`). Per block the per-op path builds 16 graph nodes, and candle's
+//! backward zero-fills a gradient buffer for every input of every node and adds into it; the
+//! dropout masks, residual adds and their gradients are separate passes over multi-megabyte
+//! tensors. Here the whole block is one node: activations are kept in the op (from `pool`, so
+//! a step reuses the previous step's memory), masks are applied inside the residual pass, and
+//! the backward is a fixed sequence of kernels over those buffers:
+//!
+//! ```text
+//! dF2 = m2 dy;  db2 = sum dF2;  dW2 = dF2^T g;  dG = dF2 W2
+//! dF1 = GELU'(f1) dG;  db1 = sum dF1;  dW1 = dF1^T h2;  dH2 = dF1 W1
+//! dX1 = dy + LN2'(x1, dH2)
+//! dO = m1 dX1;  dbo = sum dO;  dWo = dO^T a;  dA = dO Wo
+//! dq, dk, dv = attention'(dA);  dW* = d*^T h1;  dH1 = dq Wq + dk Wk + dv Wv
+//! dx = dX1 + LN1'(x, dH1)
+//! ```
+//!
+//! The parameters arrive as one flat tensor (`flat_params`, a `cat` whose backward splits the
+//! gradient back into the 16 parameters), because a custom op takes at most three inputs.
+//!
+//! Needs AVX2+FMA and widths that are multiples of 8 (`supported`); elsewhere
+//! `FastCandleGraph` keeps the per-op path.
+
+use super::attention::{self, BiasRows, BiasSpec, Geometry, Job, Packing, Scratch};
+use super::par::{for_parts, parts_for, OutPtr};
+use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use super::{gelu, layer_norm, linear, pool};
+use candle_core::{bail, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use std::ops::Range;
+use std::sync::Mutex;
+
+const NAME: &str = "fast-block";
+/// Rows per thread below which one thread does a phase alone.
+const MIN_ROWS: usize = 1024;
+/// Attention sequences per thread, likewise.
+const MIN_OUTER: usize = 4;
+
+/// A deliberately wrong backward, for negative controls in tests.
+#[doc(hidden)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BlockFault {
+    None,
+    /// dx without the skip connection's share (`dX1` not added back).
+    DropSkipGradient,
+    /// The branch gradients not multiplied by the dropout masks.
+    IgnoreMasks,
+}
+
+/// Static sizes of a block.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockShape {
+    pub dim: usize,
+    pub hidden: usize,
+    pub heads: usize,
+    pub eps: f32,
+}
+
+/// The parameters in the order `flat_params` concatenates them.
+#[derive(Debug, Clone, Copy)]
+enum P {
+    Ln1G,
+    Ln1B,
+    Wq,
+    Bq,
+    Wk,
+    Bk,
+    Wv,
+    Bv,
+    Wo,
+    Bo,
+    Ln2G,
+    Ln2B,
+    W1,
+    B1,
+    W2,
+    B2,
+}
+const PARTS: usize = 16;
+
+impl BlockShape {
+    fn sizes(&self) -> [usize; PARTS] {
+        let (d, h) = (self.dim, self.hidden);
+        [d, d, d * d, d, d * d, d, d * d, d, d * d, d, d, d, h * d, h, d * h, d]
+    }
+
+    fn ranges(&self) -> [Range<usize>; PARTS] {
+        let mut start = 0;
+        self.sizes().map(|n| {
+            start += n;
+            start - n..start
+        })
+    }
+
+    /// Length of the flat parameter vector.
+    pub fn param_len(&self) -> usize {
+        self.sizes().iter().sum()
+    }
+
+    /// Whether the fused block runs on this CPU for these sizes.
+    pub fn supported(&self) -> bool {
+        super::simd::has_avx2_fma()
+            && cfg!(target_arch = "x86_64")
+            && self.dim % 8 == 0
+            && self.hidden % 8 == 0
+            && self.heads > 0
+            && self.dim % self.heads == 0
+            && attention::supported_head_dim(self.dim / self.heads)
+    }
+}
+
+/// The 16 parameters (LN1 gamma, beta; q, k, v, out weight and bias; LN2 gamma, beta; fc1 and
+/// fc2 weight and bias, weights stored [out, in]) flattened and concatenated.
+pub fn flat_params(parts: &[&Tensor]) -> Result<Tensor> {
+    if parts.len() != PARTS {
+        bail!("{NAME}: {} parameters given, a block has {PARTS}", parts.len());
+    }
+    let flat = parts.iter().map(|t| t.flatten_all()).collect::<Result<Vec<_>>>()?;
+    Tensor::cat(&flat, 0)
+}
+
+/// What the forward keeps for the backward (pool buffers, returned when the op is dropped).
+struct Saved {
+    h1: Vec<f32>,
+    q: Vec<f32>,
+    k: Vec<f32>,
+    v: Vec<f32>,
+    a: Vec<f32>,
+    x1: Vec<f32>,
+    h2: Vec<f32>,
+    f1: Vec<f32>,
+    g: Vec<f32>,
+}
+
+impl Saved {
+    fn give_back(self) {
+        for v in [self.h1, self.q, self.k, self.v, self.a, self.x1, self.h2, self.f1, self.g] {
+            pool::give(v);
+        }
+    }
+}
+
+struct BlockOp {
+    shape: BlockShape,
+    geo: Geometry,
+    /// The input viewed as [outer, S, inner, D] with attention over S; with inner > 1 the
+    /// block runs on a copy permuted to [outer, inner, S, D] (SJTT on [B, T, N, K, D]).
+    axes: SeqAxes,
+    bias: Option<BiasSpec>,
+    /// Per element of the attention and the MLP branch: dropout times drop-path multiplier;
+    /// `None` is all ones.
+    masks: [Option<Vec<f32>>; 2],
+    saved: Mutex<Option<Saved>>,
+    fault: BlockFault,
+}
+
+impl Drop for BlockOp {
+    fn drop(&mut self) {
+        if let Some(s) = self.saved.get_mut().unwrap_or_else(|e| e.into_inner()).take() {
+            s.give_back();
+        }
+        for m in self.masks.iter_mut() {
+            if let Some(m) = m.take() {
+                pool::give(m);
+            }
+        }
+    }
+}
+
+/// Where the attention axis sits: the input is [outer, seq, inner, D].
+#[derive(Debug, Clone, Copy)]
+struct SeqAxes {
+    outer: usize,
+    seq: usize,
+    inner: usize,
+}
+
+impl SeqAxes {
+    /// [outer, seq, inner, D] -> [outer, inner, seq, D] (`back`: the inverse).
+    fn permute(&self, x: &[f32], d: usize, back: bool) -> Vec<f32> {
+        let SeqAxes { outer, seq, inner } = *self;
+        let mut y = pool::take(x.len());
+        let yo = OutPtr::new(&mut y);
+        let chunk = seq * inner * d;
+        for_parts(outer, 1, |_, r| {
+            for o in r {
+                // SAFETY: each outer index owns its chunk.
+                let (src, dst) = (&x[o * chunk..(o + 1) * chunk], unsafe { yo.range(o * chunk..(o + 1) * chunk) });
+                for s in 0..seq {
+                    for i in 0..inner {
+                        let (a, b) = ((s * inner + i) * d, (i * seq + s) * d);
+                        let (from, to) = if back { (b, a) } else { (a, b) };
+                        dst[to..to + d].copy_from_slice(&src[from..from + d]);
+                    }
+                }
+            }
+        });
+        y
+    }
+}
+
+// ---- Row-parallel kernels over caller-owned buffers -------------------------------------------
+
+/// W [out, in] -> W^T [in, out] (the forward product's `b` operand).
+fn transposed(w: &[f32], out: usize, inp: usize) -> Vec<f32> {
+    let mut t = vec![0f32; w.len()];
+    for o in 0..out {
+        for i in 0..inp {
+            t[i * out + o] = w[o * inp + i];
+        }
+    }
+    t
+}
+
+/// `y = x b (+ bias)`, or `y += x b` with `acc`, for x [m, k], b [k, n].
+fn times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize, acc: bool) {
+    let m = x.len() / k;
+    let yo = OutPtr::new(y);
+    for_parts(m, MIN_ROWS, |_, r| {
+        let (xr, yr) = (&x[r.start * k..r.end * k], unsafe { yo.range(r.start * n..r.end * n) });
+        // SAFETY: `BlockShape::supported` checked AVX2+FMA and n % 8 == 0; disjoint row ranges.
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            if acc {
+                super::gemm_avx2::rows_times_acc(xr, b, yr, k, n)
+            } else {
+                super::gemm_avx2::rows_times(xr, b, bias, yr, k, n)
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (xr, yr, bias, acc);
+    });
+}
+
+/// `c = a^T b` for a [m, o], b [m, i] (c [o, i]), rows split over threads; and, with `db`,
+/// the column sums of `a` into it.
+fn at_b(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32], db: Option<&mut [f32]>) {
+    let m = a.len() / o;
+    let parts = parts_for(m, MIN_ROWS);
+    let stride = o * i + o;
+    let mut partial = vec![0f32; parts * stride];
+    let po = OutPtr::new(&mut partial);
+    for_parts(m, MIN_ROWS, |p, r| {
+        // SAFETY: part p owns its slice of `partial`.
+        let mine = unsafe { po.range(p * stride..(p + 1) * stride) };
+        let (cw, cb) = mine.split_at_mut(o * i);
+        let ar = &a[r.start * o..r.end * o];
+        // SAFETY: as in `times` (i % 8 == 0 is part of `supported`).
+        #[cfg(target_arch = "x86_64")]
+        unsafe {
+            super::gemm_avx2::at_b_acc(ar, &b[r.start * i..r.end * i], o, i, cw)
+        };
+        linear::column_sums(ar, cb);
+    });
+    c.copy_from_slice(&partial[..o * i]);
+    let mut sums = partial[o * i..stride].to_vec();
+    for p in 1..parts {
+        let s = &partial[p * stride..(p + 1) * stride];
+        for (x, y) in c.iter_mut().zip(&s[..o * i]) {
+            *x += *y;
+        }
+        for (x, y) in sums.iter_mut().zip(&s[o * i..]) {
+            *x += *y;
+        }
+    }
+    if let Some(db) = db {
+        db.copy_from_slice(&sums);
+    }
+}
+
+fn ln_fwd(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+    let c = gamma.len();
+    let yo = OutPtr::new(y);
+    for_parts(x.len() / c, MIN_ROWS, |_, r| {
+        // SAFETY: disjoint row ranges.
+        layer_norm::fwd_rows(&x[r.start * c..r.end * c], gamma, beta, eps, unsafe { yo.range(r.start * c..r.end * c) });
+    });
+}
+
+/// `dx = LN'(x, dy)` (written), dgamma and dbeta (written).
+fn ln_bwd(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32]) {
+    let c = gamma.len();
+    let rows = x.len() / c;
+    let parts = parts_for(rows, MIN_ROWS);
+    let mut partial = vec![0f32; parts * 4 * c];
+    let (xo, po) = (OutPtr::new(dx), OutPtr::new(&mut partial));
+    for_parts(rows, MIN_ROWS, |p, r| {
+        // SAFETY: disjoint rows of dx; part p's own slice of `partial`.
+        let (dxr, buf) = unsafe { (xo.range(r.start * c..r.end * c), po.range(p * 4 * c..(p + 1) * 4 * c)) };
+        let (dg, rest) = buf.split_at_mut(c);
+        let (db, scratch) = rest.split_at_mut(c);
+        layer_norm::bwd_rows(&x[r.start * c..r.end * c], &dy[r.start * c..r.end * c], gamma, eps, layer_norm::LnFault::None, dxr, dg, db, scratch);
+    });
+    dgamma.fill(0.0);
+    dbeta.fill(0.0);
+    for p in 0..parts {
+        let b = &partial[p * 4 * c..];
+        for j in 0..c {
+            dgamma[j] += b[j];
+            dbeta[j] += b[c + j];
+        }
+    }
+}
+
+/// Element-wise over `n` items split over threads: `f(range)`.
+fn elementwise(n: usize, f: impl Fn(Range<usize>) + Sync) {
+    for_parts(n, MIN_ROWS * 64, |_, r| f(r));
+}
+
+/// `out = base + mask * branch` (mask `None`: all ones).
+fn residual(base: &[f32], branch: &[f32], mask: Option<&[f32]>, out: &mut [f32]) {
+    let oo = OutPtr::new(out);
+    elementwise(out.len(), |r| {
+        // SAFETY: disjoint ranges.
+        let o = unsafe { oo.range(r.clone()) };
+        let (b, h) = (&base[r.clone()], &branch[r.clone()]);
+        match mask {
+            Some(m) => {
+                for (((o, b), h), m) in o.iter_mut().zip(b).zip(h).zip(&m[r]) {
+                    *o = *b + *h * *m;
+                }
+            }
+            None => {
+                for ((o, b), h) in o.iter_mut().zip(b).zip(h) {
+                    *o = *b + *h;
+                }
+            }
+        }
+    });
+}
+
+/// `out = mask * g`.
+fn masked(g: &[f32], mask: &[f32], out: &mut [f32]) {
+    let oo = OutPtr::new(out);
+    elementwise(out.len(), |r| {
+        // SAFETY: disjoint ranges.
+        let o = unsafe { oo.range(r.clone()) };
+        for ((o, g), m) in o.iter_mut().zip(&g[r.clone()]).zip(&mask[r]) {
+            *o = *g * *m;
+        }
+    });
+}
+
+/// `y += x`.
+fn add_into(y: &mut [f32], x: &[f32]) {
+    let yo = OutPtr::new(y);
+    elementwise(x.len(), |r| {
+        // SAFETY: disjoint ranges.
+        let o = unsafe { yo.range(r.clone()) };
+        for (o, x) in o.iter_mut().zip(&x[r]) {
+            *o += *x;
+        }
+    });
+}
+
+// ---- The block ---------------------------------------------------------------------------------
+
+impl BlockOp {
+    fn param<'a>(&self, p: &'a [f32], which: P) -> &'a [f32] {
+        &p[self.shape.ranges()[which as usize].clone()]
+    }
+
+    fn attend(&self, q: &[f32], k: &[f32], v: &[f32], out: &mut [f32]) -> Result<()> {
+        let geo = self.geo;
+        let blk = geo.block();
+        let scale = 1.0 / (geo.dh as f32).sqrt();
+        let guard = self.bias.as_ref().map(attention::bias_guard);
+        let rows = match (&self.bias, &guard) {
+            (Some(spec), Some(g)) => Some(BiasRows { data: attention::bias_slice(g)?, spec }),
+            _ => None,
+        };
+        let oo = OutPtr::new(out);
+        for_parts(geo.outer, MIN_OUTER, |_, r| {
+            let mut sc = Scratch::new(&geo);
+            for b in r {
+                let s = b * blk..(b + 1) * blk;
+                let job = Job { geo, scale, q: &q[s.clone()], k: &k[s.clone()], v: &v[s.clone()], bias: rows.as_ref(), outer: b, fault: attention::AttnFault::None };
+                // SAFETY: each outer index owns its block.
+                attention::fwd_outer(&job, unsafe { oo.range(s) }, &mut sc);
+            }
+        });
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn attend_bwd(&self, s: &Saved, da: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
+        let geo = self.geo;
+        let blk = geo.block();
+        let scale = 1.0 / (geo.dh as f32).sqrt();
+        let guard = self.bias.as_ref().map(attention::bias_guard);
+        let rows = match (&self.bias, &guard) {
+            (Some(spec), Some(g)) => Some(BiasRows { data: attention::bias_slice(g)?, spec }),
+            _ => None,
+        };
+        let (oq, ok, ov) = (OutPtr::new(dq), OutPtr::new(dk), OutPtr::new(dv));
+        for_parts(geo.outer, MIN_OUTER, |_, r| {
+            let mut sc = Scratch::new(&geo);
+            for b in r {
+                let rg = b * blk..(b + 1) * blk;
+                let job = Job { geo, scale, q: &s.q[rg.clone()], k: &s.k[rg.clone()], v: &s.v[rg.clone()], bias: rows.as_ref(), outer: b, fault: attention::AttnFault::None };
+                // SAFETY: each outer index owns its block of every gradient.
+                let (a, bb, c) = unsafe { (oq.range(rg.clone()), ok.range(rg.clone()), ov.range(rg.clone())) };
+                attention::bwd_outer(&job, &da[rg], a, bb, c, &mut sc);
+            }
+        });
+        Ok(())
+    }
+
+    /// The forward in the attention-contiguous layout.
+    fn forward_seq(&self, x: &[f32], p: &[f32]) -> Result<(Vec<f32>, Saved)> {
+        let BlockShape { dim: d, hidden: hd, eps, .. } = self.shape;
+        let m = x.len() / d;
+        let w = |which| self.param(p, which);
+        let h1 = {
+            let mut h1 = pool::take(m * d);
+            ln_fwd(x, w(P::Ln1G), w(P::Ln1B), eps, &mut h1);
+            h1
+        };
+        let project = |wp: P, bp: P| {
+            let mut y = pool::take(m * d);
+            times(&h1, &transposed(w(wp), d, d), Some(w(bp)), &mut y, d, d, false);
+            y
+        };
+        let (q, k, v) = (project(P::Wq, P::Bq), project(P::Wk, P::Bk), project(P::Wv, P::Bv));
+        let mut a = pool::take(m * d);
+        self.attend(&q, &k, &v, &mut a)?;
+        let mut o = pool::take(m * d);
+        times(&a, &transposed(w(P::Wo), d, d), Some(w(P::Bo)), &mut o, d, d, false);
+        let mut x1 = pool::take(m * d);
+        residual(x, &o, self.masks[0].as_deref(), &mut x1);
+        let mut h2 = pool::take(m * d);
+        ln_fwd(&x1, w(P::Ln2G), w(P::Ln2B), eps, &mut h2);
+        let mut f1 = pool::take(m * hd);
+        times(&h2, &transposed(w(P::W1), hd, d), Some(w(P::B1)), &mut f1, d, hd, false);
+        let mut g = pool::take(m * hd);
+        {
+            let go = OutPtr::new(&mut g);
+            elementwise(m * hd, |r| gelu::fwd(&f1[r.clone()], unsafe { go.range(r) }));
+        }
+        // o is free again: it takes the MLP's output.
+        times(&g, &transposed(w(P::W2), d, hd), Some(w(P::B2)), &mut o, hd, d, false);
+        let mut y = vec![0f32; m * d];
+        residual(&x1, &o, self.masks[1].as_deref(), &mut y);
+        pool::give(o);
+        Ok((y, Saved { h1, q, k, v, a, x1, h2, f1, g }))
+    }
+
+    /// The backward in the attention-contiguous layout.
+    fn backward_seq(&self, x: &[f32], p: &[f32], dy: &[f32], s: &Saved) -> Result<(Vec<f32>, Vec<f32>)> {
+        let BlockShape { dim: d, hidden: hd, eps, .. } = self.shape;
+        let m = x.len() / d;
+        let w = |which| self.param(p, which);
+        let ranges = self.shape.ranges();
+        let mut dp = vec![0f32; self.shape.param_len()];
+        // Disjoint mutable views of the parameter gradient, in `P` order.
+        let mut grads: Vec<&mut [f32]> = Vec::with_capacity(PARTS);
+        {
+            let mut rest: &mut [f32] = &mut dp;
+            for r in ranges.iter() {
+                let (head, tail) = rest.split_at_mut(r.len());
+                grads.push(head);
+                rest = tail;
+            }
+        }
+        let [dln1g, dln1b, dwq, dbq, dwk, dbk, dwv, dbv, dwo, dbo, dln2g, dln2b, dw1, db1, dw2, db2]: [&mut [f32]; PARTS] =
+            grads.try_into().unwrap_or_else(|_| unreachable!("PARTS views"));
+        let mask = |i: usize| if self.fault == BlockFault::IgnoreMasks { None } else { self.masks[i].as_deref() };
+
+        // MLP branch.
+        let mut t_md = pool::take(m * d);
+        let df2: &[f32] = match mask(1) {
+            Some(mk) => {
+                masked(dy, mk, &mut t_md);
+                &t_md
+            }
+            None => dy,
+        };
+        at_b(df2, &s.g, d, hd, dw2, Some(db2));
+        let mut t_mh = pool::take(m * hd);
+        times(df2, w(P::W2), None, &mut t_mh, d, hd, false); // dG
+        let mut df1 = pool::take(m * hd);
+        {
+            let oo = OutPtr::new(&mut df1);
+            let dg = &t_mh;
+            elementwise(m * hd, |r| gelu::bwd_kernel(&s.f1[r.clone()], &dg[r.clone()], 1.0, unsafe { oo.range(r) }));
+        }
+        pool::give(t_mh);
+        at_b(&df1, &s.h2, hd, d, dw1, Some(db1));
+        let mut dh2 = pool::take(m * d);
+        times(&df1, w(P::W1), None, &mut dh2, hd, d, false);
+        pool::give(df1);
+        let mut dx1 = pool::take(m * d);
+        ln_bwd(&s.x1, &dh2, w(P::Ln2G), eps, &mut dx1, dln2g, dln2b);
+        add_into(&mut dx1, dy);
+
+        // Attention branch (t_md and dh2 are free again).
+        let d_o: &[f32] = match mask(0) {
+            Some(mk) => {
+                masked(&dx1, mk, &mut t_md);
+                &t_md
+            }
+            None => &dx1,
+        };
+        at_b(d_o, &s.a, d, d, dwo, Some(dbo));
+        let mut da = dh2;
+        times(d_o, w(P::Wo), None, &mut da, d, d, false);
+        let (mut dq, mut dk, mut dv) = (pool::take(m * d), pool::take(m * d), pool::take(m * d));
+        self.attend_bwd(s, &da, &mut dq, &mut dk, &mut dv)?;
+        at_b(&dq, &s.h1, d, d, dwq, Some(dbq));
+        at_b(&dk, &s.h1, d, d, dwk, Some(dbk));
+        at_b(&dv, &s.h1, d, d, dwv, Some(dbv));
+        let mut dh1 = da;
+        times(&dq, w(P::Wq), None, &mut dh1, d, d, false);
+        times(&dk, w(P::Wk), None, &mut dh1, d, d, true);
+        times(&dv, w(P::Wv), None, &mut dh1, d, d, true);
+        for b in [dq, dk, dv, t_md] {
+            pool::give(b);
+        }
+        let mut dx = vec![0f32; m * d];
+        ln_bwd(x, &dh1, w(P::Ln1G), eps, &mut dx, dln1g, dln1b);
+        if self.fault != BlockFault::DropSkipGradient {
+            add_into(&mut dx, &dx1);
+        }
+        pool::give(dh1);
+        pool::give(dx1);
+        Ok((dx, dp))
+    }
+
+    fn forward(&self, x: &[f32], p: &[f32]) -> Result<(Vec<f32>, Saved)> {
+        if self.axes.inner == 1 {
+            return self.forward_seq(x, p);
+        }
+        let d = self.shape.dim;
+        let xt = self.axes.permute(x, d, false);
+        let (yt, saved) = self.forward_seq(&xt, p)?;
+        pool::give(xt);
+        let y = self.axes.permute(&yt, d, true);
+        pool::give(yt);
+        Ok((y, saved))
+    }
+
+    fn backward(&self, x: &[f32], p: &[f32], dy: &[f32], s: &Saved) -> Result<(Vec<f32>, Vec<f32>)> {
+        if self.axes.inner == 1 {
+            return self.backward_seq(x, p, dy, s);
+        }
+        let d = self.shape.dim;
+        let (xt, dyt) = (self.axes.permute(x, d, false), self.axes.permute(dy, d, false));
+        let (dxt, dp) = self.backward_seq(&xt, p, &dyt, s)?;
+        pool::give(xt);
+        pool::give(dyt);
+        let dx = self.axes.permute(&dxt, d, true);
+        pool::give(dxt);
+        Ok((dx, dp))
+    }
+
+    fn check(&self, x_len: usize, p_len: usize) -> Result<()> {
+        let d = self.shape.dim;
+        if p_len != self.shape.param_len() {
+            bail!("{NAME}: {p_len} parameter values, the block needs {}", self.shape.param_len());
+        }
+        if x_len != self.geo.outer * self.geo.seq * d {
+            bail!("{NAME}: input of {x_len} values for {} sequences of {} tokens of width {d}", self.geo.outer, self.geo.seq);
+        }
+        for m in self.masks.iter().flatten() {
+            if m.len() != x_len {
+                bail!("{NAME}: a dropout mask of {} values for an input of {x_len}", m.len());
+            }
+        }
+        Ok(())
+    }
+}
+
+impl CustomOp2 for BlockOp {
+    fn name(&self) -> &'static str {
+        NAME
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let _timer = super::prof::timer(super::prof::Slot::BlockFwd);
+        let (x, p) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?);
+        self.check(x.len(), p.len())?;
+        let (y, saved) = self.forward(x, p)?;
+        if let Some(old) = self.saved.lock().unwrap_or_else(|e| e.into_inner()).replace(saved) {
+            old.give_back();
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(&self, x: &Tensor, p: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let _timer = super::prof::timer(super::prof::Slot::BlockBwd);
+        let grad = grad.contiguous()?;
+        let (xg, pg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, p)?, F32Guard::new(NAME, &grad)?);
+        let (xs, ps, dys) = (xg.slice(), pg.slice(), dyg.slice());
+        self.check(xs.len(), ps.len())?;
+        let mut saved = self.saved.lock().unwrap_or_else(|e| e.into_inner());
+        if saved.is_none() {
+            // Only if the forward's buffers are gone (they are kept until the op is dropped).
+            *saved = Some(self.forward(xs, ps)?.1);
+        }
+        let (dx, dp) = self.backward(xs, ps, dys, saved.as_ref().expect("set above"))?;
+        drop((xg, pg, dyg));
+        Ok((Some(tensor(dx, x.dims())?), Some(tensor(dp, p.dims())?)))
+    }
+}
+
+/// The block over axis `seq_axis` of `x` [..., D] (`params` from [`flat_params`]): attention
+/// runs over that axis, everything else per token. `bias` (only with `seq_axis` = rank - 2, the
+/// IPST key padding) broadcasts to the scores [..., H, S, S]; `masks` are the two branches'
+/// multipliers (dropout times drop path, one value per element of `x`, in the order of `x`
+/// permuted to [..., S, D] as the reference's SJTT transposes it; `None` for none).
+pub fn block(x: &Tensor, params: &Tensor, shape: BlockShape, bias: Option<&Tensor>, seq_axis: usize, masks: [Option<Vec<f32>>; 2]) -> Result<Tensor> {
+    block_with_fault(x, params, shape, bias, seq_axis, masks, BlockFault::None)
+}
+
+/// [`block`] with a deliberately wrong backward (tests only).
+#[doc(hidden)]
+pub fn block_with_fault(x: &Tensor, params: &Tensor, shape: BlockShape, bias: Option<&Tensor>, seq_axis: usize, masks: [Option<Vec<f32>>; 2], fault: BlockFault) -> Result<Tensor> {
+    check_cpu_f32(NAME, x)?;
+    check_cpu_f32(NAME, params)?;
+    if !shape.supported() {
+        bail!("{NAME}: needs AVX2+FMA, widths that are multiples of 8 and a supported head dim ({shape:?})");
+    }
+    let dims = x.dims();
+    let r = dims.len();
+    if r < 2 || dims[r - 1] != shape.dim || seq_axis + 1 >= r {
+        bail!("{NAME}: x must be [..., S, ..., {}] with S at axis {seq_axis}, got {dims:?}", shape.dim);
+    }
+    let axes = SeqAxes { outer: dims[..seq_axis].iter().product(), seq: dims[seq_axis], inner: dims[seq_axis + 1..r - 1].iter().product() };
+    let geo = Geometry { outer: axes.outer * axes.inner, heads: shape.heads, seq: axes.seq, dh: shape.dim / shape.heads, packing: Packing::Packed };
+    let bias = match bias {
+        Some(_) if seq_axis + 2 != r => bail!("{NAME}: a bias needs attention over axis -2"),
+        Some(b) => {
+            check_cpu_f32(NAME, b)?;
+            Some(BiasSpec::new(b, &dims[..r - 2], &geo)?)
+        }
+        None => None,
+    };
+    let op = BlockOp { shape, geo, axes, bias, masks, saved: Mutex::new(None), fault };
+    op.check(x.elem_count(), params.elem_count())?;
+    x.contiguous()?.apply_op2(&params.contiguous()?, op)
+}
