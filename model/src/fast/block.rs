@@ -390,7 +390,6 @@ impl BlockOp {
         Ok(())
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn attend_bwd(&self, s: &Saved, da: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
         let geo = self.geo;
         let blk = geo.block();
