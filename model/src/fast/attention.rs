@@ -118,7 +118,6 @@ impl BiasSpec {
 
 struct AttentionOp {
     geo: Geometry,
-    scale: f32,
     bias: Option<BiasSpec>,
     fault: AttnFault,
     /// Use the portable kernels even where the AVX2 ones apply (tests).
@@ -369,26 +368,56 @@ fn run_bwd<const DH: usize>(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f
     bwd_block::<DH>(job, dout, dq, dk, dv, sc)
 }
 
-/// The forward of one outer block (`job.q` etc. are that block), for callers outside this file.
-pub(super) fn fwd_outer(job: &Job, out: &mut [f32], sc: &mut Scratch) {
-    dispatch_dh!(job.geo.dh, run_fwd, job, out, sc, false)
+/// The forward over every outer block of q, k, v (each `geo.outer` blocks of `geo.block()`
+/// values) into `out`, outer blocks split over threads.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn forward_all(geo: Geometry, bias: Option<&BiasSpec>, fault: AttnFault, portable: bool, q: &[f32], k: &[f32], v: &[f32], out: &mut [f32]) -> Result<()> {
+    let blk = geo.block();
+    let scale = 1.0 / (geo.dh as f32).sqrt();
+    with_bias_rows(bias, |rows| {
+        let oo = OutPtr::new(out);
+        for_parts(geo.outer, MIN_OUTER, |_, r| {
+            let mut sc = Scratch::new(&geo);
+            for b in r {
+                let s = b * blk..(b + 1) * blk;
+                let job = Job { geo, scale, q: &q[s.clone()], k: &k[s.clone()], v: &v[s.clone()], bias: rows, outer: b, fault };
+                // SAFETY: each outer index owns its block.
+                let o = unsafe { oo.range(s) };
+                dispatch_dh!(geo.dh, run_fwd, &job, o, &mut sc, portable);
+            }
+        });
+    })
 }
 
-/// The backward of one outer block.
-pub(super) fn bwd_outer(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32], sc: &mut Scratch) {
-    dispatch_dh!(job.geo.dh, run_bwd, job, dout, dq, dk, dv, sc, false)
+/// The backward over every outer block: `dq`, `dk`, `dv` from `dout` (same layout as q).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn backward_all(geo: Geometry, bias: Option<&BiasSpec>, fault: AttnFault, portable: bool, (q, k, v): (&[f32], &[f32], &[f32]), dout: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
+    let blk = geo.block();
+    let scale = 1.0 / (geo.dh as f32).sqrt();
+    with_bias_rows(bias, |rows| {
+        let (oq, ok, ov) = (OutPtr::new(dq), OutPtr::new(dk), OutPtr::new(dv));
+        for_parts(geo.outer, MIN_OUTER, |_, r| {
+            let mut sc = Scratch::new(&geo);
+            for b in r {
+                let s = b * blk..(b + 1) * blk;
+                let job = Job { geo, scale, q: &q[s.clone()], k: &k[s.clone()], v: &v[s.clone()], bias: rows, outer: b, fault };
+                // SAFETY: each outer index owns its block of every gradient.
+                let (a, bb, c) = unsafe { (oq.range(s.clone()), ok.range(s.clone()), ov.range(s.clone())) };
+                dispatch_dh!(geo.dh, run_bwd, &job, &dout[s.clone()], a, bb, c, &mut sc, portable);
+            }
+        });
+    })
 }
 
-/// The bias's data, read through a `BiasSpec`'s view (the guard must outlive the rows).
-pub(super) fn bias_guard(spec: &BiasSpec) -> candle_core::StorageRef<'_> {
-    spec.view.storage_and_layout().0
-}
-
-pub(super) fn bias_slice(storage: &Storage) -> Result<&[f32]> {
-    match storage {
-        Storage::Cpu(CpuStorage::F32(v)) => Ok(v.as_slice()),
-        _ => bail!("{NAME}: the bias must be f32 on the CPU"),
-    }
+/// Runs `f` with the bias's rows (its storage read-locked meanwhile), or with `None`.
+fn with_bias_rows(bias: Option<&BiasSpec>, f: impl FnOnce(Option<&BiasRows>)) -> Result<()> {
+    let guard = bias.map(|b| b.view.storage_and_layout().0);
+    let rows = match (bias, bias_data(&guard)?) {
+        (Some(spec), Some(data)) => Some(BiasRows { data, spec }),
+        _ => None,
+    };
+    f(rows.as_ref());
+    Ok(())
 }
 
 /// Head dims the fused kernel is compiled for.
@@ -412,26 +441,8 @@ impl CustomOp3 for AttentionOp {
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
         let _timer = super::prof::timer(super::prof::Slot::AttentionFwd);
         let (q, k, v) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?, cpu_f32(NAME, s3, l3)?);
-        let geo = self.geo;
-        let blk = geo.block();
-        let guard = self.bias.as_ref().map(|b| b.view.storage_and_layout().0);
-        let data = bias_data(&guard)?;
-        let rows = match (&self.bias, data) {
-            (Some(spec), Some(data)) => Some(BiasRows { data, spec }),
-            _ => None,
-        };
         let mut y = vec![0f32; q.len()];
-        let out = OutPtr::new(&mut y);
-        for_parts(geo.outer, MIN_OUTER, |_, r| {
-            let mut sc = Scratch::new(&geo);
-            for b in r {
-                let s = b * blk..(b + 1) * blk;
-                let job = Job { geo, scale: self.scale, q: &q[s.clone()], k: &k[s.clone()], v: &v[s.clone()], bias: rows.as_ref(), outer: b, fault: self.fault };
-                // SAFETY: each outer index owns its block.
-                let o = unsafe { out.range(s) };
-                dispatch_dh!(geo.dh, run_fwd, &job, o, &mut sc, self.portable);
-            }
-        });
+        forward_all(self.geo, self.bias.as_ref(), self.fault, self.portable, q, k, v, &mut y)?;
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -439,29 +450,10 @@ impl CustomOp3 for AttentionOp {
         let _timer = super::prof::timer(super::prof::Slot::AttentionBwd);
         let grad = grad.contiguous()?;
         let (qg, kg, vg, gg) = (F32Guard::new(NAME, q)?, F32Guard::new(NAME, k)?, F32Guard::new(NAME, v)?, F32Guard::new(NAME, &grad)?);
-        let (qs, ks, vs, gs) = (qg.slice(), kg.slice(), vg.slice(), gg.slice());
-        let geo = self.geo;
-        let blk = geo.block();
-        let guard = self.bias.as_ref().map(|b| b.view.storage_and_layout().0);
-        let data = bias_data(&guard)?;
-        let rows = match (&self.bias, data) {
-            (Some(spec), Some(data)) => Some(BiasRows { data, spec }),
-            _ => None,
-        };
-        let n = qs.len();
+        let n = qg.slice().len();
         let (mut dq, mut dk, mut dv) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-        let (oq, ok, ov) = (OutPtr::new(&mut dq), OutPtr::new(&mut dk), OutPtr::new(&mut dv));
-        for_parts(geo.outer, MIN_OUTER, |_, r| {
-            let mut sc = Scratch::new(&geo);
-            for b in r {
-                let s = b * blk..(b + 1) * blk;
-                let job = Job { geo, scale: self.scale, q: &qs[s.clone()], k: &ks[s.clone()], v: &vs[s.clone()], bias: rows.as_ref(), outer: b, fault: self.fault };
-                // SAFETY: each outer index owns its block of every gradient.
-                let (a, bb, c) = unsafe { (oq.range(s.clone()), ok.range(s.clone()), ov.range(s.clone())) };
-                dispatch_dh!(geo.dh, run_bwd, &job, &gs[s.clone()], a, bb, c, &mut sc, self.portable);
-            }
-        });
-        drop((qg, kg, vg, gg, guard));
+        backward_all(self.geo, self.bias.as_ref(), self.fault, self.portable, (qg.slice(), kg.slice(), vg.slice()), gg.slice(), &mut dq, &mut dk, &mut dv)?;
+        drop((qg, kg, vg, gg));
         let dims = q.dims();
         Ok((Some(tensor(dq, dims)?), Some(tensor(dk, dims)?), Some(tensor(dv, dims)?)))
     }
@@ -499,9 +491,8 @@ fn apply(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>, heads: Optio
         bail!("{NAME}: head dim {} is not one of 1, 2, 4, 8, 16, 32, 64", geo.dh);
     }
     let bias = bias.map(|b| BiasSpec::new(b, lead, &geo)).transpose()?;
-    let scale = 1.0 / (geo.dh as f32).sqrt();
     let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
-    q.apply_op3(&k, &v, AttentionOp { geo, scale, bias, fault, portable })
+    q.apply_op3(&k, &v, AttentionOp { geo, bias, fault, portable })
 }
 
 /// `softmax(q k^T / sqrt(dh) + bias) v` for q, k, v of shape `[..., H, S, dh]`; the bias

@@ -30,7 +30,7 @@
 //! Needs AVX2+FMA and widths that are multiples of 8 (`supported`); elsewhere
 //! `FastCandleGraph` keeps the per-op path.
 
-use super::attention::{self, BiasRows, BiasSpec, Geometry, Job, Packing, Scratch};
+use super::attention::{self, AttnFault, BiasSpec, Geometry, Packing};
 use super::par::{for_parts, parts_for, OutPtr};
 use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use super::{gelu, layer_norm, linear, pool};
@@ -41,8 +41,6 @@ use std::sync::Mutex;
 const NAME: &str = "fast-block";
 /// Rows per thread below which one thread does a phase alone.
 const MIN_ROWS: usize = 1024;
-/// Attention sequences per thread, likewise.
-const MIN_OUTER: usize = 4;
 
 /// A deliberately wrong backward, for negative controls in tests.
 #[doc(hidden)]
@@ -369,48 +367,11 @@ impl BlockOp {
     }
 
     fn attend(&self, q: &[f32], k: &[f32], v: &[f32], out: &mut [f32]) -> Result<()> {
-        let geo = self.geo;
-        let blk = geo.block();
-        let scale = 1.0 / (geo.dh as f32).sqrt();
-        let guard = self.bias.as_ref().map(attention::bias_guard);
-        let rows = match (&self.bias, &guard) {
-            (Some(spec), Some(g)) => Some(BiasRows { data: attention::bias_slice(g)?, spec }),
-            _ => None,
-        };
-        let oo = OutPtr::new(out);
-        for_parts(geo.outer, MIN_OUTER, |_, r| {
-            let mut sc = Scratch::new(&geo);
-            for b in r {
-                let s = b * blk..(b + 1) * blk;
-                let job = Job { geo, scale, q: &q[s.clone()], k: &k[s.clone()], v: &v[s.clone()], bias: rows.as_ref(), outer: b, fault: attention::AttnFault::None };
-                // SAFETY: each outer index owns its block.
-                attention::fwd_outer(&job, unsafe { oo.range(s) }, &mut sc);
-            }
-        });
-        Ok(())
+        attention::forward_all(self.geo, self.bias.as_ref(), AttnFault::None, false, q, k, v, out)
     }
 
     fn attend_bwd(&self, s: &Saved, da: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
-        let geo = self.geo;
-        let blk = geo.block();
-        let scale = 1.0 / (geo.dh as f32).sqrt();
-        let guard = self.bias.as_ref().map(attention::bias_guard);
-        let rows = match (&self.bias, &guard) {
-            (Some(spec), Some(g)) => Some(BiasRows { data: attention::bias_slice(g)?, spec }),
-            _ => None,
-        };
-        let (oq, ok, ov) = (OutPtr::new(dq), OutPtr::new(dk), OutPtr::new(dv));
-        for_parts(geo.outer, MIN_OUTER, |_, r| {
-            let mut sc = Scratch::new(&geo);
-            for b in r {
-                let rg = b * blk..(b + 1) * blk;
-                let job = Job { geo, scale, q: &s.q[rg.clone()], k: &s.k[rg.clone()], v: &s.v[rg.clone()], bias: rows.as_ref(), outer: b, fault: attention::AttnFault::None };
-                // SAFETY: each outer index owns its block of every gradient.
-                let (a, bb, c) = unsafe { (oq.range(rg.clone()), ok.range(rg.clone()), ov.range(rg.clone())) };
-                attention::bwd_outer(&job, &da[rg], a, bb, c, &mut sc);
-            }
-        });
-        Ok(())
+        attention::backward_all(self.geo, self.bias.as_ref(), AttnFault::None, false, (&s.q, &s.k, &s.v), da, dq, dk, dv)
     }
 
     /// The forward in the attention-contiguous layout.
