@@ -138,15 +138,32 @@ pub(super) struct Scratch {
     pub dout: Vec<f32>,
     pub dk: Vec<f32>,
     pub dv: Vec<f32>,
-    /// Per query row: the maximum score, then the sum of exponentials.
-    pub rowstat: Vec<f32>,
+    /// The AVX2 kernels' transposed operands, [dh, sq] with sq the query count rounded up to
+    /// 8 (padded columns stay zero): scaled q, dO, and the output or dQ.
+    pub qt: Vec<f32>,
+    pub dot: Vec<f32>,
+    pub ot: Vec<f32>,
 }
 
 impl Scratch {
     pub(super) fn new(geo: &Geometry) -> Self {
         let (sp, dh) = (geo.padded(), geo.dh);
         let z = |n: usize| vec![0f32; n];
-        Scratch { qs: z(sp * dh), ks: z(sp * dh), kt: z(sp * dh), vs: z(sp * dh), vt: z(sp * dh), p: z(geo.seq * sp), dp: z(geo.seq * sp), dout: z(sp * dh), dk: z(sp * dh), dv: z(sp * dh), rowstat: z(geo.seq) }
+        Scratch {
+            qs: z(sp * dh),
+            ks: z(sp * dh),
+            kt: z(sp * dh),
+            vs: z(sp * dh),
+            vt: z(sp * dh),
+            p: z(geo.seq * sp),
+            dp: z(geo.seq * sp),
+            dout: z(sp * dh),
+            dk: z(sp * dh),
+            dv: z(sp * dh),
+            qt: z(dh * sp),
+            dot: z(dh * sp),
+            ot: z(dh * sp),
+        }
     }
 }
 

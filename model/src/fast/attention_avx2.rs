@@ -1,10 +1,21 @@
 //! The attention kernels of [`super::attention`] written with AVX2+FMA intrinsics, for head
-//! dims that are a multiple of 8 (one or more 8-lane registers per row of q, k, v). Same
-//! algorithm, same scratch layout and the same negative-control faults as the portable kernels;
-//! LLVM did not vectorise the portable ones well at these short lengths (16 to 48 keys: below
-//! its vector-times-interleave width, so the loops ran in their scalar remainders, exp included).
+//! dims that are a multiple of 8. Same results and the same negative-control faults as the
+//! portable kernels, but a transposed formulation: per head the scores are held as
+//! S^T [keys, queries], queries along the vector lanes (rounded up to `sq`, a multiple of 8).
+//! The softmax over keys is then element-wise across rows (no horizontal max or sum per
+//! query, no key padding), and every product is one of the row-tiled kernels of `gemm_avx2`:
+//!
+//! ```text
+//! forward:  S^T = K Q^T (q scaled); P^T = softmax over rows; O^T = V^T P^T
+//! backward: dP^T = V dO^T; D = sum over rows of P^T * dP^T; dS^T = P^T * (dP^T - D)
+//!           dQ^T = scale K^T dS^T; dK = dS^T Q (q scaled); dV = P^T dO
+//! ```
+//!
+//! Padded query columns of Q^T and dO^T and padded rows of Q and dO stay zero, which keeps the
+//! padded columns out of every result (dS^T is exactly 0 there).
 
-use super::attention::{load_head, AttnFault, Job, Scratch};
+use super::attention::{AttnFault, Job, Scratch};
+use super::gemm_avx2::{at_b_acc, rows_times};
 use std::arch::x86_64::*;
 
 /// exp(x) for x <= 0 (as in a max-subtracted softmax): Cody-Waite reduction and a degree-7
@@ -30,145 +41,103 @@ unsafe fn exp_nonpositive(x: __m256) -> __m256 {
     _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
 }
 
+
+/// Queries rounded up to a whole register.
 #[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn hsum(v: __m256) -> f32 {
-    let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-    let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-    let s = _mm_add_ss(s, _mm_shuffle_ps::<0b01>(s, s));
-    _mm_cvtss_f32(s)
+fn sq(seq: usize) -> usize {
+    seq.div_ceil(8) * 8
 }
 
+/// Head `h` of the job into the scratch: scaled q as rows (`qs`) and transposed (`qt`), k and
+/// v as rows; with `grad`, dO as rows (`dout`) and transposed (`dot`).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn hmax(v: __m256) -> f32 {
-    let s = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-    let s = _mm_max_ps(s, _mm_movehl_ps(s, s));
-    let s = _mm_max_ss(s, _mm_shuffle_ps::<0b01>(s, s));
-    _mm_cvtss_f32(s)
-}
-
-/// `out[j] = sum_d a[d] bt[d * sp + j]` for j < sp (a multiple of 16).
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn row_times_t<const DH: usize>(a: *const f32, bt: *const f32, sp: usize, out: *mut f32) {
-    let mut c = 0;
-    while c < sp {
-        let (mut a0, mut a1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+unsafe fn load_head<const DH: usize>(job: &Job, h: usize, sc: &mut Scratch, dout: Option<&[f32]>) {
+    let (geo, q) = (job.geo, sq(job.geo.seq));
+    let scale = _mm256_set1_ps(job.scale);
+    for s in 0..geo.seq {
+        let o = geo.at(h, s);
+        for r in 0..DH / 8 {
+            let qv = _mm256_mul_ps(_mm256_loadu_ps(job.q.as_ptr().add(o + 8 * r)), scale);
+            _mm256_storeu_ps(sc.qs.as_mut_ptr().add(s * DH + 8 * r), qv);
+            _mm256_storeu_ps(sc.ks.as_mut_ptr().add(s * DH + 8 * r), _mm256_loadu_ps(job.k.as_ptr().add(o + 8 * r)));
+            _mm256_storeu_ps(sc.vs.as_mut_ptr().add(s * DH + 8 * r), _mm256_loadu_ps(job.v.as_ptr().add(o + 8 * r)));
+        }
         for d in 0..DH {
-            let x = _mm256_broadcast_ss(&*a.add(d));
-            a0 = _mm256_fmadd_ps(x, _mm256_loadu_ps(bt.add(d * sp + c)), a0);
-            a1 = _mm256_fmadd_ps(x, _mm256_loadu_ps(bt.add(d * sp + c + 8)), a1);
+            sc.qt[d * q + s] = sc.qs[s * DH + d];
         }
-        _mm256_storeu_ps(out.add(c), a0);
-        _mm256_storeu_ps(out.add(c + 8), a1);
-        c += 16;
+        if let Some(g) = dout {
+            sc.dout[s * DH..(s + 1) * DH].copy_from_slice(&g[o..o + DH]);
+            for d in 0..DH {
+                sc.dot[d * q + s] = g[o + d];
+            }
+        }
     }
 }
 
-/// `out[:] = scale * sum_j c[j] m[j * DH..][..DH]` over j < sp (rows of m past S are zero).
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn combine<const DH: usize>(c: *const f32, m: *const f32, sp: usize, scale: f32, out: *mut f32) {
-    let mut acc = [[_mm256_setzero_ps(); 8]; 4];
-    let mut j = 0;
-    while j < sp {
-        for (u, a) in acc.iter_mut().enumerate() {
-            let cj = _mm256_broadcast_ss(&*c.add(j + u));
-            for r in 0..DH / 8 {
-                a[r] = _mm256_fmadd_ps(cj, _mm256_loadu_ps(m.add((j + u) * DH + r * 8)), a[r]);
-            }
-        }
-        j += 4;
-    }
-    let s = _mm256_set1_ps(scale);
-    for r in 0..DH / 8 {
-        let v = _mm256_add_ps(_mm256_add_ps(acc[0][r], acc[1][r]), _mm256_add_ps(acc[2][r], acc[3][r]));
-        _mm256_storeu_ps(out.add(r * 8), _mm256_mul_ps(s, v));
-    }
-}
-
-/// `out[j * DH..][..DH] = sum_i a[i * sp + j] b[i * DH..][..DH]` for i < n and j < n rounded up
-/// to 8 (a^T b with a [n, sp] and b [n, DH]); eight output rows at a time stay in registers.
-#[inline]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn at_b_small<const DH: usize>(a: *const f32, b: *const f32, n: usize, sp: usize, out: *mut f32) {
-    let mut j0 = 0;
-    while j0 < n {
-        let mut acc = [[_mm256_setzero_ps(); 8]; 8];
-        for i in 0..n {
-            let mut bv = [_mm256_setzero_ps(); 8];
-            for r in 0..DH / 8 {
-                bv[r] = _mm256_loadu_ps(b.add(i * DH + r * 8));
-            }
-            let ar = a.add(i * sp + j0);
-            for (jj, acc_j) in acc.iter_mut().enumerate() {
-                let s = _mm256_broadcast_ss(&*ar.add(jj));
-                for r in 0..DH / 8 {
-                    acc_j[r] = _mm256_fmadd_ps(s, bv[r], acc_j[r]);
-                }
-            }
-        }
-        for (jj, acc_j) in acc.iter().enumerate() {
-            for r in 0..DH / 8 {
-                _mm256_storeu_ps(out.add((j0 + jj) * DH + r * 8), acc_j[r]);
-            }
-        }
-        j0 += 8;
-    }
-}
-
-/// The probabilities of head `h` into `sc.p` [S, sp] (padded keys get exactly 0). Done in
-/// passes over the whole [S, sp] matrix (scores and row maxima, then exponentials and row sums,
-/// then the normalisation) so that the exponentials of different rows overlap in the pipeline.
+/// P^T of head `h` into `sc.p` [S, sq]: scores, bias, softmax over the rows (keys).
 #[inline]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn probabilities<const DH: usize>(job: &Job, h: usize, sc: &mut Scratch) {
-    let (geo, sp) = (job.geo, job.geo.padded());
-    let n = geo.seq;
-    assert!(sc.p.len() >= n * sp && sc.qs.len() >= n * DH && sc.kt.len() >= DH * sp && sc.rowstat.len() >= n);
-    for i in 0..n {
-        row_times_t::<DH>(sc.qs.as_ptr().add(i * DH), sc.kt.as_ptr(), sp, sc.p.as_mut_ptr().add(i * sp));
-        let row = &mut sc.p[i * sp..(i + 1) * sp];
-        if let Some(b) = job.bias {
-            let base = b.spec.outer_offsets[job.outer] + h * b.spec.sh + i * b.spec.si;
-            let sj = b.spec.sj;
-            if sj == 1 {
-                for (r, x) in row[..n].iter_mut().zip(&b.data[base..base + n]) {
-                    *r += *x;
+    let (n, q) = (job.geo.seq, sq(job.geo.seq));
+    let pt = &mut sc.p[..n * q];
+    rows_times(&sc.ks[..n * DH], &sc.qt[..DH * q], None, pt, DH, q);
+    if let Some(b) = job.bias {
+        let base = b.spec.outer_offsets[job.outer] + h * b.spec.sh;
+        for j in 0..n {
+            let row = &mut pt[j * q..(j + 1) * q];
+            let col = base + j * b.spec.sj;
+            if b.spec.si == 0 {
+                // The same bias for every query (key padding): one value per row.
+                let v = b.data[col];
+                for x in row.iter_mut() {
+                    *x += v;
                 }
             } else {
-                for (j, r) in row[..n].iter_mut().enumerate() {
-                    *r += b.data[base + j * sj];
+                for (i, x) in row[..n].iter_mut().enumerate() {
+                    *x += b.data[col + i * b.spec.si];
                 }
             }
         }
-        row[n..].fill(f32::NEG_INFINITY);
-        let p = row.as_ptr();
-        let mut m = _mm256_loadu_ps(p);
-        for c in (8..sp).step_by(8) {
-            m = _mm256_max_ps(m, _mm256_loadu_ps(p.add(c)));
-        }
-        sc.rowstat[i] = hmax(m);
     }
-    let p = sc.p.as_mut_ptr();
-    for i in 0..n {
-        let m = _mm256_set1_ps(sc.rowstat[i]);
-        let row = p.add(i * sp);
-        let mut s = _mm256_setzero_ps();
-        for c in (0..sp).step_by(8) {
-            let e = exp_nonpositive(_mm256_sub_ps(_mm256_loadu_ps(row.add(c)), m));
-            _mm256_storeu_ps(row.add(c), e);
-            s = _mm256_add_ps(s, e);
+    let p = pt.as_mut_ptr();
+    for c in (0..q).step_by(8) {
+        let mut m = _mm256_loadu_ps(p.add(c));
+        for j in 1..n {
+            m = _mm256_max_ps(m, _mm256_loadu_ps(p.add(j * q + c)));
         }
-        sc.rowstat[i] = hsum(s);
+        let mut total = _mm256_setzero_ps();
+        for j in 0..n {
+            let e = exp_nonpositive(_mm256_sub_ps(_mm256_loadu_ps(p.add(j * q + c)), m));
+            _mm256_storeu_ps(p.add(j * q + c), e);
+            total = _mm256_add_ps(total, e);
+        }
+        let inv = _mm256_div_ps(_mm256_set1_ps(1.0), total);
+        for j in 0..n {
+            _mm256_storeu_ps(p.add(j * q + c), _mm256_mul_ps(_mm256_loadu_ps(p.add(j * q + c)), inv));
+        }
     }
-    for i in 0..n {
-        let total = _mm256_set1_ps(sc.rowstat[i]);
-        let row = p.add(i * sp);
-        for c in (0..sp).step_by(8) {
-            _mm256_storeu_ps(row.add(c), _mm256_div_ps(_mm256_loadu_ps(row.add(c)), total));
+}
+
+/// `out[at(h, i) + d] = scale * t[d * sq + i]` for queries i < S: a transposed result back
+/// into the packed layout.
+#[inline]
+fn store_transposed<const DH: usize>(job: &Job, h: usize, t: &[f32], scale: f32, out: &mut [f32]) {
+    let (geo, q) = (job.geo, sq(job.geo.seq));
+    for i in 0..geo.seq {
+        let o = geo.at(h, i);
+        for d in 0..DH {
+            out[o + d] = scale * t[d * q + i];
         }
+    }
+}
+
+/// Rows [S, DH] of the scratch back into the packed layout.
+#[inline]
+fn store_rows<const DH: usize>(job: &Job, h: usize, rows: &[f32], out: &mut [f32]) {
+    for s in 0..job.geo.seq {
+        let o = job.geo.at(h, s);
+        out[o..o + DH].copy_from_slice(&rows[s * DH..(s + 1) * DH]);
     }
 }
 
@@ -176,15 +145,16 @@ unsafe fn probabilities<const DH: usize>(job: &Job, h: usize, sc: &mut Scratch) 
 /// The CPU must have AVX2 and FMA; `DH % 8 == 0`; `out` is the job's output block.
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn fwd_block<const DH: usize>(job: &Job, out: &mut [f32], sc: &mut Scratch) {
-    let geo = job.geo;
-    let sp = geo.padded();
-    assert!(DH % 8 == 0 && out.len() >= geo.block() && sc.vs.len() >= sp * DH);
-    for h in 0..geo.heads {
-        load_head::<DH>(job, h, sc, false, false);
+    let (n, q) = (job.geo.seq, sq(job.geo.seq));
+    assert!(DH % 8 == 0 && out.len() >= job.geo.block() && sc.qt.len() >= DH * q && sc.p.len() >= n * q && sc.qs.len() >= q * DH);
+    for h in 0..job.geo.heads {
+        load_head::<DH>(job, h, sc, None);
         probabilities::<DH>(job, h, sc);
-        for i in 0..geo.seq {
-            combine::<DH>(sc.p.as_ptr().add(i * sp), sc.vs.as_ptr(), sp, 1.0, out.as_mut_ptr().add(geo.at(h, i)));
-        }
+        // O^T = V^T P^T
+        let ot = &mut sc.ot[..DH * q];
+        ot.fill(0.0);
+        at_b_acc(&sc.vs[..n * DH], &sc.p[..n * q], DH, q, ot);
+        store_transposed::<DH>(job, h, ot, 1.0, out);
     }
 }
 
@@ -193,55 +163,48 @@ pub(super) unsafe fn fwd_block<const DH: usize>(job: &Job, out: &mut [f32], sc: 
 #[target_feature(enable = "avx2,fma")]
 pub(super) unsafe fn bwd_block<const DH: usize>(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32], sc: &mut Scratch) {
     let geo = job.geo;
-    let (n, sp) = (geo.seq, geo.padded());
+    let (n, q) = (geo.seq, sq(geo.seq));
     let blk = geo.block();
     assert!(DH % 8 == 0 && dout.len() >= blk && dq.len() >= blk && dk.len() >= blk && dv.len() >= blk);
-    assert!(sc.dout.len() >= sp * DH && sc.dp.len() >= n * sp && sc.dk.len() >= sp * DH && sc.dv.len() >= sp * DH);
+    assert!(sc.dot.len() >= DH * q && sc.dp.len() >= n * q && sc.dout.len() >= q * DH && sc.dk.len() >= n * DH && sc.dv.len() >= n * DH);
     for h in 0..geo.heads {
-        load_head::<DH>(job, h, sc, true, true);
+        load_head::<DH>(job, h, sc, Some(dout));
         probabilities::<DH>(job, h, sc);
-        for i in 0..n {
-            let o = geo.at(h, i);
-            sc.dout[i * DH..(i + 1) * DH].copy_from_slice(&dout[o..o + DH]);
-        }
-        // dP = dO V^T
-        for i in 0..n {
-            row_times_t::<DH>(sc.dout.as_ptr().add(i * DH), sc.vt.as_ptr(), sp, sc.dp.as_mut_ptr().add(i * sp));
-        }
-        for i in 0..n {
-            let p = sc.p.as_ptr().add(i * sp);
-            let ds = sc.dp.as_mut_ptr().add(i * sp);
-            // D_i = p_i . dP_i, then dS_i = p_i * (dP_i - D_i) in place.
-            let di = if job.fault == AttnFault::MissingSoftmaxCorrection {
-                0.0
-            } else {
-                let mut acc = _mm256_setzero_ps();
-                for c in (0..sp).step_by(8) {
-                    acc = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(c)), _mm256_loadu_ps(ds.add(c)), acc);
+        let (pt, dst) = (&sc.p[..n * q], &mut sc.dp[..n * q]);
+        // dP^T = V dO^T
+        rows_times(&sc.vs[..n * DH], &sc.dot[..DH * q], None, dst, DH, q);
+        // D = column sums of P^T * dP^T, then dS^T = P^T * (dP^T - D) in place.
+        let (p, ds) = (pt.as_ptr(), dst.as_mut_ptr());
+        for c in (0..q).step_by(8) {
+            let mut d = _mm256_setzero_ps();
+            if job.fault != AttnFault::MissingSoftmaxCorrection {
+                for j in 0..n {
+                    d = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(j * q + c)), _mm256_loadu_ps(ds.add(j * q + c)), d);
                 }
-                hsum(acc)
-            };
-            let dv8 = _mm256_set1_ps(di);
-            for c in (0..sp).step_by(8) {
-                let v = _mm256_mul_ps(_mm256_loadu_ps(p.add(c)), _mm256_sub_ps(_mm256_loadu_ps(ds.add(c)), dv8));
-                _mm256_storeu_ps(ds.add(c), v);
             }
-            // dQ_i = scale * dS_i K
-            combine::<DH>(ds, sc.ks.as_ptr(), sp, job.scale, dq.as_mut_ptr().add(geo.at(h, i)));
-            if job.fault == AttnFault::TransposedDk {
-                // dK_i = sum_j dS_ij (scale q_j): the wrong orientation.
-                combine::<DH>(ds, sc.qs.as_ptr(), sp, 1.0, sc.dk.as_mut_ptr().add(i * DH));
+            for j in 0..n {
+                let v = _mm256_mul_ps(_mm256_loadu_ps(p.add(j * q + c)), _mm256_sub_ps(_mm256_loadu_ps(ds.add(j * q + c)), d));
+                _mm256_storeu_ps(ds.add(j * q + c), v);
             }
         }
-        // dV = P^T dO, dK = dS^T (scale q)
-        at_b_small::<DH>(sc.p.as_ptr(), sc.dout.as_ptr(), n, sp, sc.dv.as_mut_ptr());
-        if job.fault != AttnFault::TransposedDk {
-            at_b_small::<DH>(sc.dp.as_ptr(), sc.qs.as_ptr(), n, sp, sc.dk.as_mut_ptr());
+        let dst = &sc.dp[..n * q];
+        // dQ^T = scale K^T dS^T
+        let t = &mut sc.ot[..DH * q];
+        t.fill(0.0);
+        at_b_acc(&sc.ks[..n * DH], dst, DH, q, t);
+        store_transposed::<DH>(job, h, t, job.scale, dq);
+        // dK = dS^T Q (q scaled), or the wrong orientation dK_i = sum_j dS_ij q_j.
+        if job.fault == AttnFault::TransposedDk {
+            let t = &mut sc.ot[..DH * q];
+            t.fill(0.0);
+            at_b_acc(&sc.qs[..n * DH], dst, DH, q, t);
+            store_transposed::<DH>(job, h, t, 1.0, dk);
+        } else {
+            rows_times(dst, &sc.qs[..q * DH], None, &mut sc.dk[..n * DH], q, DH);
+            store_rows::<DH>(job, h, &sc.dk[..n * DH], dk);
         }
-        for s in 0..n {
-            let o = geo.at(h, s);
-            dk[o..o + DH].copy_from_slice(&sc.dk[s * DH..(s + 1) * DH]);
-            dv[o..o + DH].copy_from_slice(&sc.dv[s * DH..(s + 1) * DH]);
-        }
+        // dV = P^T dO
+        rows_times(&sc.p[..n * q], &sc.dout[..q * DH], None, &mut sc.dv[..n * DH], q, DH);
+        store_rows::<DH>(job, h, &sc.dv[..n * DH], dv);
     }
 }
