@@ -35,8 +35,8 @@ pub enum ModelError {
 
 pub type Result<T> = std::result::Result<T, ModelError>;
 
-/// The executor the trainer uses when `fused` is set: the reference executor with the fused
-/// LayerNorm, GELU, attention and linear layers of [`fast`] swapped in.
+/// The executor the trainer uses when `fused` is set: the reference executor with each
+/// transformer block as one fused op of [`fast`] (and fused layers elsewhere) swapped in.
 pub fn fast_graph_training(device: &candle_core::Device, rng: potr3d_core::rng::Rng) -> FastCandleGraph {
     FastCandleGraph::training(device, rng)
 }

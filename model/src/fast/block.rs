@@ -24,6 +24,10 @@
 //! dx = dX1 + LN1'(x, dH1)
 //! ```
 //!
+//! Attention over another axis than -2 (SJTT over T of [B, T, N, K, D]) runs on a copy permuted
+//! to [outer, inner, S, D] inside the op, and the result is permuted back; the graph needs no
+//! transposes and candle no gradient copies for them.
+//!
 //! The parameters arrive as one flat tensor (`flat_params`, a `cat` whose backward splits the
 //! gradient back into the 16 parameters), because a custom op takes at most three inputs.
 //!

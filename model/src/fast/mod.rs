@@ -1,8 +1,10 @@
-//! A fast candle training path: fused LayerNorm, exact GELU, short-sequence attention and linear
-//! layers, each a
-//! candle custom op with its own backward pass (plain Rust loops over contiguous f32 slices,
-//! compiled for AVX2+FMA when the CPU has it, split over candle's CPU worker pool), and
-//! [`FastCandleGraph`], the reference executor with those layers swapped in.
+//! A fast candle training path: each transformer block as one candle custom op with a
+//! hand-written backward ([`block`]), built from fused LayerNorm, exact GELU, short-sequence
+//! attention and linear-layer kernels (plain Rust loops and AVX2+FMA intrinsics over contiguous
+//! f32 slices, chosen at run time, split over candle's CPU worker pool), which are also custom
+//! ops of their own; dropout masks from a counter-based hash ([`mask`]); row-broadcast add and
+//! select ([`rows`]); and [`FastCandleGraph`], the reference executor with all of these swapped
+//! in.
 //!
 //! Only f32 tensors on the CPU are supported; anything else is a candle error from the ops (the
 //! graph falls back to the reference composition instead).
