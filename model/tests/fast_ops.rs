@@ -850,50 +850,55 @@ mod model {
             let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
             (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
         };
-        let mut reference = CandleGraph::training(&dev(), Rng::new(21));
-        let (lr, gr) = grads(&mut |i| model.lifter.forward(&mut reference, i).unwrap());
-        let mut fused = FastCandleGraph::training(&dev(), Rng::new(21));
-        let (lf, gf) = grads(&mut |i| model.lifter.forward(&mut fused, i).unwrap());
-        assert_eq!(reference.rng().state(), fused.rng().state(), "both executors drew the same number of masks");
-        let el = ((lf - lr) / lr).abs() as f64;
-        let pairs: Vec<(String, Vec<f32>, Vec<f32>)> = model
-            .vars
-            .iter()
-            .map(|(name, var)| {
-                let a = gf.get(var.as_tensor()).unwrap_or_else(|| panic!("fast path: no gradient for {name}"));
-                let r = gr.get(var.as_tensor()).unwrap_or_else(|| panic!("reference: no gradient for {name}"));
-                (name.clone(), values(a), values(r))
-            })
-            .collect();
-        let amax = |v: &[f32]| v.iter().map(|x| (*x as f64).abs()).fold(0.0, f64::max);
-        let global = pairs.iter().map(|p| amax(&p.2)).fold(0.0, f64::max);
-        // The attention key biases have an exactly zero true gradient (softmax is invariant to a
-        // shift of all scores of a row): both paths give rounding noise there, which is
-        // compared against the global gradient scale instead of its own.
-        let (mut worst, mut zero) = ((0f64, String::new()), vec![]);
-        for (name, a, r) in &pairs {
-            let e = if amax(r) < 1e-4 * global {
-                zero.push(name.clone());
-                let d = a.iter().zip(r).map(|(x, y)| (*x as f64 - *y as f64).abs()).fold(0.0, f64::max);
-                d / global
-            } else {
-                rel_err(a, r)
-            };
-            if e > worst.0 {
-                worst = (e, name.clone());
+        // Both fast paths: whole-block fusion (what the trainer runs) and the per-op fused layers
+        // (its fallback where the block does not apply).
+        for blocks in [true, false] {
+            let path = if blocks { "fused blocks" } else { "fused ops" };
+            let mut reference = CandleGraph::training(&dev(), Rng::new(21));
+            let (lr, gr) = grads(&mut |i| model.lifter.forward(&mut reference, i).unwrap());
+            let mut fused = FastCandleGraph::training(&dev(), Rng::new(21)).with_fused_blocks(blocks);
+            let (lf, gf) = grads(&mut |i| model.lifter.forward(&mut fused, i).unwrap());
+            assert_eq!(reference.rng().state(), fused.rng().state(), "both executors drew the same number of masks");
+            let el = ((lf - lr) / lr).abs() as f64;
+            let pairs: Vec<(String, Vec<f32>, Vec<f32>)> = model
+                .vars
+                .iter()
+                .map(|(name, var)| {
+                    let a = gf.get(var.as_tensor()).unwrap_or_else(|| panic!("fast path: no gradient for {name}"));
+                    let r = gr.get(var.as_tensor()).unwrap_or_else(|| panic!("reference: no gradient for {name}"));
+                    (name.clone(), values(a), values(r))
+                })
+                .collect();
+            let amax = |v: &[f32]| v.iter().map(|x| (*x as f64).abs()).fold(0.0, f64::max);
+            let global = pairs.iter().map(|p| amax(&p.2)).fold(0.0, f64::max);
+            // The attention key biases have an exactly zero true gradient (softmax is invariant to a
+            // shift of all scores of a row): both paths give rounding noise there, which is
+            // compared against the global gradient scale instead of its own.
+            let (mut worst, mut zero) = ((0f64, String::new()), vec![]);
+            for (name, a, r) in &pairs {
+                let e = if amax(r) < 1e-4 * global {
+                    zero.push(name.clone());
+                    let d = a.iter().zip(r).map(|(x, y)| (*x as f64 - *y as f64).abs()).fold(0.0, f64::max);
+                    d / global
+                } else {
+                    rel_err(a, r)
+                };
+                if e > worst.0 {
+                    worst = (e, name.clone());
+                }
             }
+            eprintln!(
+                "training step ({path}): loss {lr:.6} vs {lf:.6} (rel {el:.2e}); worst parameter gradient {:.2e} ({}) over {} parameters; {} with a zero true gradient: {:?}",
+                worst.0,
+                worst.1,
+                model.vars.len(),
+                zero.len(),
+                zero
+            );
+            assert!(zero.iter().all(|n| n.ends_with("attn.k.bias")), "unexpected zero gradients: {zero:?}");
+            assert!(el <= MODEL_FWD_TOL);
+            assert!(worst.0 <= MODEL_GRAD_TOL, "{path}: gradient of {} differs by {:.3e}", worst.1, worst.0);
         }
-        eprintln!(
-            "training step: loss {lr:.6} vs {lf:.6} (rel {el:.2e}); worst parameter gradient {:.2e} ({}) over {} parameters; {} with a zero true gradient: {:?}",
-            worst.0,
-            worst.1,
-            model.vars.len(),
-            zero.len(),
-            zero
-        );
-        assert!(zero.iter().all(|n| n.ends_with("attn.k.bias")), "unexpected zero gradients: {zero:?}");
-        assert!(el <= MODEL_FWD_TOL);
-        assert!(worst.0 <= MODEL_GRAD_TOL, "gradient of {} differs by {:.3e}", worst.1, worst.0);
     }
 
     fn median(v: &mut [f64]) -> f64 {
