@@ -3,7 +3,7 @@
 //! because onnxruntime is only a development dependency.
 
 use crate::{data, input};
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use potr3d_model::{Config, Lifter};
 use potr3d_runtime::{LiftOptions, Model};
@@ -37,9 +37,13 @@ pub enum BenchCommand {
         steps: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Threads for candle's matmuls and the data engine.
-        #[arg(long, default_value_t = 1)]
-        threads: usize,
+        /// Threads for candle's matmuls, the fused kernels and the data engine [default: the
+        /// machine's cores].
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Also draw the step times as a bar chart (PNG).
+        #[arg(long)]
+        plot: Option<PathBuf>,
         /// Internal: time only this path ("naive", "fused-ops" or "fused-blocks") and print JSON.
         #[arg(long, hide = true)]
         only: Option<String>,
@@ -59,7 +63,10 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Augment { data, count, seed } => bench_augment(data, count, seed),
         BenchCommand::Lift { model, frames, people, repeats } => bench_lift(model, frames, people, repeats),
-        BenchCommand::Train { config, data, batch, steps, seed, threads, only } => bench_train(config, data, batch, steps, seed, threads, only),
+        BenchCommand::Train { config, data, batch, steps, seed, threads, plot, only } => {
+            let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            bench_train(TrainBench { config, data, batch, steps, seed, threads, plot }, only)
+        }
     }
 }
 
@@ -173,8 +180,27 @@ fn candle_matmul_peak() -> Result<f64> {
 /// process, since the allocator is tuned at start-up), the naive path with the tuned allocator,
 /// the fused ops, and the fused blocks the trainer uses, on the same batches, with `threads`
 /// threads for candle's matmuls and the fused kernels.
-fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usize, seed: u64, threads: usize, only: Option<String>) -> Result<()> {
+/// The settings of `potr3d bench train`.
+struct TrainBench {
+    config: Option<PathBuf>,
+    data: PathBuf,
+    batch: usize,
+    steps: usize,
+    seed: u64,
+    threads: usize,
+    plot: Option<PathBuf>,
+}
+
+fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
     use potr3d_model::train::TrainBatch;
+    let TrainBench { config, data, batch, steps, seed, threads, plot } = args;
+    // Before minutes of timing: the chart must have somewhere to go.
+    if let Some(p) = &plot {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+        if !dir.is_dir() {
+            bail!("{}: --plot: the folder {} does not exist", p.display(), dir.display());
+        }
+    }
     if batch == 0 || steps == 0 || threads == 0 {
         bail!("--batch, --steps and --threads must be positive");
     }
@@ -227,6 +253,16 @@ fn bench_train(config: Option<PathBuf>, data: PathBuf, batch: usize, steps: usiz
         );
     }
     println!("\n(medians of {steps} steps after one warm-up step, the same batches for every path)");
+    if let Some(path) = plot {
+        let bars: Vec<potr3d_core::plot::Bar> = rows
+            .iter()
+            .map(|(name, t)| potr3d_core::plot::Bar { label: name, value: t.step, note: format!("{:.3} s  {:.1}x  {:.1} gflop/s", t.step, base / t.step, flops / t.step * 1e-9) })
+            .collect();
+        let title = format!("training step, {} d{} l{}, batch {batch}, {threads} thread(s)", cfg.name, cfg.dim, cfg.layers);
+        let png = potr3d_core::plot::bar_chart(&title, &bars, [0, 110, 170], 1100).to_png();
+        potr3d_core::formats::write_atomic(&path, &png).with_context(|| format!("{}: cannot write", path.display()))?;
+        println!("bar chart: {}", path.display());
+    }
     Ok(())
 }
 

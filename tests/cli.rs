@@ -93,6 +93,9 @@ fn bad_inputs_give_clear_errors_and_keep_existing_outputs() {
     let bytes = std::fs::read(&model).unwrap();
     std::fs::write(&truncated, &bytes[..bytes.len() / 3]).unwrap();
     fails_with(&potr3d(&["describe", p(&truncated)]), "truncated.onnx");
+    // The training bench refuses a chart it could not write before it times anything (the
+    // data folder is never read: the check comes first).
+    fails_with(&potr3d(&["bench", "train", "--data", p(&dir.join("no-data")), "--plot", p(&dir.join("no-such-folder").join("step.png"))]), "--plot: the folder");
     // Nothing above touched the existing output.
     assert_eq!(std::fs::read(&out_path).unwrap(), b"previous result");
     std::fs::remove_dir_all(&dir).ok();

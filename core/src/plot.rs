@@ -155,6 +155,35 @@ pub fn line_plot(title: &str, x_label: &str, series: &[Series], width: usize, he
     c
 }
 
+/// One bar of a bar chart: its label, its value (the bar's length) and the text after it.
+pub struct Bar<'a> {
+    pub label: &'a str,
+    pub value: f64,
+    pub note: String,
+}
+
+/// A horizontal bar chart, one bar per row, lengths proportional to the values (the largest
+/// spans the plot), each bar's label on its left and its note on its right.
+pub fn bar_chart(title: &str, bars: &[Bar], colour: Rgb, width: usize) -> Canvas {
+    let (row, top) = (34.0f32, 44.0f32);
+    let height = (top + row * bars.len() as f32 + 16.0) as usize;
+    let mut c = Canvas::new(width, height, [255, 255, 255]);
+    let dark = [40, 40, 40];
+    c.text(10.0, 12.0, title, 2, dark);
+    let label_w = 6.0 * bars.iter().map(|b| b.label.chars().count()).max().unwrap_or(0) as f32 + 20.0;
+    let note_w = 6.0 * bars.iter().map(|b| b.note.chars().count()).max().unwrap_or(0) as f32 + 20.0;
+    let (x0, span) = (label_w, (width as f32 - label_w - note_w).max(10.0));
+    let max = bars.iter().map(|b| b.value).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    for (i, b) in bars.iter().enumerate() {
+        let y = top + row * i as f32;
+        c.text(10.0, y + 8.0, b.label, 1, dark);
+        let len = if max > 0.0 && b.value.is_finite() { (b.value / max) as f32 * span } else { 0.0 };
+        c.fill_rect(x0, y, x0 + len.max(1.0), y + row - 10.0, colour);
+        c.text(x0 + len + 8.0, y + 8.0, &b.note, 1, dark);
+    }
+    c
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,5 +199,24 @@ mod tests {
         if let Ok(p) = std::env::var("POTR3D_PLOT_OUT") {
             std::fs::write(p, c.to_png()).unwrap();
         }
+    }
+
+    /// The run of bar-coloured pixels in the middle row of bar `i`.
+    fn bar_length(c: &Canvas, i: usize, colour: Rgb) -> usize {
+        let y = (44.0 + 34.0 * i as f32 + 12.0) as usize;
+        c.pixels[y * c.width..(y + 1) * c.width].iter().filter(|&&p| p == colour).count()
+    }
+
+    #[test]
+    fn bar_lengths_are_proportional_to_the_values() {
+        let colour = [0, 120, 90];
+        let bars = [Bar { label: "slow", value: 4.0, note: "4.0 s".into() }, Bar { label: "fast", value: 1.0, note: "1.0 s (4x)".into() }];
+        let c = bar_chart("step", &bars, colour, 640);
+        let (a, b) = (bar_length(&c, 0, colour), bar_length(&c, 1, colour));
+        assert!(b > 0 && (a as f64 / b as f64 - 4.0).abs() < 0.1, "lengths {a} and {b}");
+        assert!(c.pixels.iter().any(|&p| p == [40, 40, 40]), "no text drawn");
+        // Negative control: the measure tells equal bars from a 4:1 pair.
+        let same = bar_chart("step", &[Bar { label: "a", value: 1.0, note: String::new() }, Bar { label: "b", value: 1.0, note: String::new() }], colour, 640);
+        assert_eq!(bar_length(&same, 0, colour), bar_length(&same, 1, colour));
     }
 }
