@@ -130,7 +130,7 @@ impl TrainPath {
         Ok(match s {
             "naive" => TrainPath::Naive,
             "fused-ops" => TrainPath::FusedOps,
-            "fused" | "fused-blocks" => TrainPath::FusedBlocks,
+            "fused-blocks" => TrainPath::FusedBlocks,
             other => bail!("--only: unknown path {other:?} (naive, fused-ops, fused-blocks)"),
         })
     }

@@ -35,7 +35,8 @@
 //! `FastCandleGraph` keeps the per-op path.
 
 use super::attention::{self, AttnFault, BiasSpec, Geometry, Packing};
-use super::par::{for_parts, parts_for, OutPtr};
+use super::layer_norm::LnFault;
+use super::par::{for_parts, OutPtr};
 use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use super::{gelu, layer_norm, linear, pool};
 use candle_core::{bail, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
@@ -43,8 +44,8 @@ use std::ops::Range;
 use std::sync::Mutex;
 
 const NAME: &str = "fast-block";
-/// Rows per thread below which one thread does a phase alone.
-const MIN_ROWS: usize = 1024;
+/// Elements per thread below which one thread does an element-wise pass alone.
+const MIN_ITEMS: usize = 1 << 16;
 
 /// A deliberately wrong backward, for negative controls in tests.
 #[doc(hidden)]
@@ -140,11 +141,14 @@ struct Saved {
     h2: Vec<f32>,
     f1: Vec<f32>,
     g: Vec<f32>,
+    /// The input in the attention-contiguous layout, when the op permuted it (the backward's
+    /// LN1 needs it in that layout).
+    x_seq: Option<Vec<f32>>,
 }
 
 impl Saved {
     fn give_back(self) {
-        for v in [self.h1, self.q, self.k, self.v, self.a, self.x1, self.h2, self.f1, self.g] {
+        for v in [self.h1, self.q, self.k, self.v, self.a, self.x1, self.h2, self.f1, self.g].into_iter().chain(self.x_seq) {
             pool::give(v);
         }
     }
@@ -209,112 +213,11 @@ impl SeqAxes {
     }
 }
 
-// ---- Row-parallel kernels over caller-owned buffers -------------------------------------------
-
-/// W [out, in] -> W^T [in, out] (the forward product's `b` operand).
-fn transposed(w: &[f32], out: usize, inp: usize) -> Vec<f32> {
-    let mut t = vec![0f32; w.len()];
-    for o in 0..out {
-        for i in 0..inp {
-            t[i * out + o] = w[o * inp + i];
-        }
-    }
-    t
-}
-
-/// `y = x b (+ bias)`, or `y += x b` with `acc`, for x [m, k], b [k, n].
-fn times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize, acc: bool) {
-    let m = x.len() / k;
-    let yo = OutPtr::new(y);
-    for_parts(m, MIN_ROWS, |_, r| {
-        let (xr, yr) = (&x[r.start * k..r.end * k], unsafe { yo.range(r.start * n..r.end * n) });
-        // SAFETY: `BlockShape::supported` checked AVX2+FMA and n % 8 == 0; disjoint row ranges.
-        #[cfg(target_arch = "x86_64")]
-        unsafe {
-            if acc {
-                super::gemm_avx2::rows_times_acc(xr, b, yr, k, n)
-            } else {
-                super::gemm_avx2::rows_times(xr, b, bias, yr, k, n)
-            }
-        }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = (xr, yr, bias, acc);
-    });
-}
-
-/// `c = a^T b` for a [m, o], b [m, i] (c [o, i]), rows split over threads; and, with `db`,
-/// the column sums of `a` into it.
-fn at_b(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32], db: Option<&mut [f32]>) {
-    let m = a.len() / o;
-    let parts = parts_for(m, MIN_ROWS);
-    let stride = o * i + o;
-    let mut partial = vec![0f32; parts * stride];
-    let po = OutPtr::new(&mut partial);
-    for_parts(m, MIN_ROWS, |p, r| {
-        // SAFETY: part p owns its slice of `partial`.
-        let mine = unsafe { po.range(p * stride..(p + 1) * stride) };
-        let (cw, cb) = mine.split_at_mut(o * i);
-        let ar = &a[r.start * o..r.end * o];
-        // SAFETY: as in `times` (i % 8 == 0 is part of `supported`).
-        #[cfg(target_arch = "x86_64")]
-        unsafe {
-            super::gemm_avx2::at_b_acc(ar, &b[r.start * i..r.end * i], o, i, cw)
-        };
-        linear::column_sums(ar, cb);
-    });
-    c.copy_from_slice(&partial[..o * i]);
-    let mut sums = partial[o * i..stride].to_vec();
-    for p in 1..parts {
-        let s = &partial[p * stride..(p + 1) * stride];
-        for (x, y) in c.iter_mut().zip(&s[..o * i]) {
-            *x += *y;
-        }
-        for (x, y) in sums.iter_mut().zip(&s[o * i..]) {
-            *x += *y;
-        }
-    }
-    if let Some(db) = db {
-        db.copy_from_slice(&sums);
-    }
-}
-
-fn ln_fwd(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
-    let c = gamma.len();
-    let yo = OutPtr::new(y);
-    for_parts(x.len() / c, MIN_ROWS, |_, r| {
-        // SAFETY: disjoint row ranges.
-        layer_norm::fwd_rows(&x[r.start * c..r.end * c], gamma, beta, eps, unsafe { yo.range(r.start * c..r.end * c) });
-    });
-}
-
-/// `dx = LN'(x, dy)` (written), dgamma and dbeta (written).
-fn ln_bwd(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32]) {
-    let c = gamma.len();
-    let rows = x.len() / c;
-    let parts = parts_for(rows, MIN_ROWS);
-    let mut partial = vec![0f32; parts * 4 * c];
-    let (xo, po) = (OutPtr::new(dx), OutPtr::new(&mut partial));
-    for_parts(rows, MIN_ROWS, |p, r| {
-        // SAFETY: disjoint rows of dx; part p's own slice of `partial`.
-        let (dxr, buf) = unsafe { (xo.range(r.start * c..r.end * c), po.range(p * 4 * c..(p + 1) * 4 * c)) };
-        let (dg, rest) = buf.split_at_mut(c);
-        let (db, scratch) = rest.split_at_mut(c);
-        layer_norm::bwd_rows(&x[r.start * c..r.end * c], &dy[r.start * c..r.end * c], gamma, eps, layer_norm::LnFault::None, dxr, dg, db, scratch);
-    });
-    dgamma.fill(0.0);
-    dbeta.fill(0.0);
-    for p in 0..parts {
-        let b = &partial[p * 4 * c..];
-        for j in 0..c {
-            dgamma[j] += b[j];
-            dbeta[j] += b[c + j];
-        }
-    }
-}
+// ---- Element-wise kernels over caller-owned buffers --------------------------------------------
 
 /// Element-wise over `n` items split over threads: `f(range)`.
 fn elementwise(n: usize, f: impl Fn(Range<usize>) + Sync) {
-    for_parts(n, MIN_ROWS * 64, |_, r| f(r));
+    for_parts(n, MIN_ITEMS, |_, r| f(r));
 }
 
 /// `out = base + mask * branch` (mask `None`: all ones).
@@ -385,36 +288,36 @@ impl BlockOp {
         let w = |which| self.param(p, which);
         let h1 = {
             let mut h1 = pool::take(m * d);
-            ln_fwd(x, w(P::Ln1G), w(P::Ln1B), eps, &mut h1);
+            layer_norm::forward_par(x, w(P::Ln1G), w(P::Ln1B), eps, &mut h1);
             h1
         };
         let project = |wp: P, bp: P| {
             let mut y = pool::take(m * d);
-            times(&h1, &transposed(w(wp), d, d), Some(w(bp)), &mut y, d, d, false);
+            linear::times_into(&h1, &linear::transposed(w(wp), d, d), Some(w(bp)), &mut y, d, d, false);
             y
         };
         let (q, k, v) = (project(P::Wq, P::Bq), project(P::Wk, P::Bk), project(P::Wv, P::Bv));
         let mut a = pool::take(m * d);
         self.attend(&q, &k, &v, &mut a)?;
         let mut o = pool::take(m * d);
-        times(&a, &transposed(w(P::Wo), d, d), Some(w(P::Bo)), &mut o, d, d, false);
+        linear::times_into(&a, &linear::transposed(w(P::Wo), d, d), Some(w(P::Bo)), &mut o, d, d, false);
         let mut x1 = pool::take(m * d);
         residual(x, &o, self.masks[0].as_deref(), &mut x1);
         let mut h2 = pool::take(m * d);
-        ln_fwd(&x1, w(P::Ln2G), w(P::Ln2B), eps, &mut h2);
+        layer_norm::forward_par(&x1, w(P::Ln2G), w(P::Ln2B), eps, &mut h2);
         let mut f1 = pool::take(m * hd);
-        times(&h2, &transposed(w(P::W1), hd, d), Some(w(P::B1)), &mut f1, d, hd, false);
+        linear::times_into(&h2, &linear::transposed(w(P::W1), hd, d), Some(w(P::B1)), &mut f1, d, hd, false);
         let mut g = pool::take(m * hd);
         {
             let go = OutPtr::new(&mut g);
             elementwise(m * hd, |r| gelu::fwd(&f1[r.clone()], unsafe { go.range(r) }));
         }
         // o is free again: it takes the MLP's output.
-        times(&g, &transposed(w(P::W2), d, hd), Some(w(P::B2)), &mut o, hd, d, false);
+        linear::times_into(&g, &linear::transposed(w(P::W2), d, hd), Some(w(P::B2)), &mut o, hd, d, false);
         let mut y = vec![0f32; m * d];
         residual(&x1, &o, self.masks[1].as_deref(), &mut y);
         pool::give(o);
-        Ok((y, Saved { h1, q, k, v, a, x1, h2, f1, g }))
+        Ok((y, Saved { h1, q, k, v, a, x1, h2, f1, g, x_seq: None }))
     }
 
     /// The backward in the attention-contiguous layout.
@@ -447,9 +350,9 @@ impl BlockOp {
             }
             None => dy,
         };
-        at_b(df2, &s.g, d, hd, dw2, Some(db2));
+        linear::at_b_into(df2, &s.g, d, hd, dw2, Some(db2));
         let mut t_mh = pool::take(m * hd);
-        times(df2, w(P::W2), None, &mut t_mh, d, hd, false); // dG
+        linear::times_into(df2, w(P::W2), None, &mut t_mh, d, hd, false); // dG
         let mut df1 = pool::take(m * hd);
         {
             let oo = OutPtr::new(&mut df1);
@@ -457,12 +360,12 @@ impl BlockOp {
             elementwise(m * hd, |r| gelu::bwd_kernel(&s.f1[r.clone()], &dg[r.clone()], 1.0, unsafe { oo.range(r) }));
         }
         pool::give(t_mh);
-        at_b(&df1, &s.h2, hd, d, dw1, Some(db1));
+        linear::at_b_into(&df1, &s.h2, hd, d, dw1, Some(db1));
         let mut dh2 = pool::take(m * d);
-        times(&df1, w(P::W1), None, &mut dh2, hd, d, false);
+        linear::times_into(&df1, w(P::W1), None, &mut dh2, hd, d, false);
         pool::give(df1);
         let mut dx1 = pool::take(m * d);
-        ln_bwd(&s.x1, &dh2, w(P::Ln2G), eps, &mut dx1, dln2g, dln2b);
+        layer_norm::backward_par(&s.x1, &dh2, w(P::Ln2G), eps, LnFault::None, &mut dx1, dln2g, dln2b);
         add_into(&mut dx1, dy);
 
         // Attention branch (t_md and dh2 are free again).
@@ -473,23 +376,23 @@ impl BlockOp {
             }
             None => &dx1,
         };
-        at_b(d_o, &s.a, d, d, dwo, Some(dbo));
+        linear::at_b_into(d_o, &s.a, d, d, dwo, Some(dbo));
         let mut da = dh2;
-        times(d_o, w(P::Wo), None, &mut da, d, d, false);
+        linear::times_into(d_o, w(P::Wo), None, &mut da, d, d, false);
         let (mut dq, mut dk, mut dv) = (pool::take(m * d), pool::take(m * d), pool::take(m * d));
         self.attend_bwd(s, &da, &mut dq, &mut dk, &mut dv)?;
-        at_b(&dq, &s.h1, d, d, dwq, Some(dbq));
-        at_b(&dk, &s.h1, d, d, dwk, Some(dbk));
-        at_b(&dv, &s.h1, d, d, dwv, Some(dbv));
+        linear::at_b_into(&dq, &s.h1, d, d, dwq, Some(dbq));
+        linear::at_b_into(&dk, &s.h1, d, d, dwk, Some(dbk));
+        linear::at_b_into(&dv, &s.h1, d, d, dwv, Some(dbv));
         let mut dh1 = da;
-        times(&dq, w(P::Wq), None, &mut dh1, d, d, false);
-        times(&dk, w(P::Wk), None, &mut dh1, d, d, true);
-        times(&dv, w(P::Wv), None, &mut dh1, d, d, true);
+        linear::times_into(&dq, w(P::Wq), None, &mut dh1, d, d, false);
+        linear::times_into(&dk, w(P::Wk), None, &mut dh1, d, d, true);
+        linear::times_into(&dv, w(P::Wv), None, &mut dh1, d, d, true);
         for b in [dq, dk, dv, t_md] {
             pool::give(b);
         }
         let mut dx = vec![0f32; m * d];
-        ln_bwd(x, &dh1, w(P::Ln1G), eps, &mut dx, dln1g, dln1b);
+        layer_norm::backward_par(x, &dh1, w(P::Ln1G), eps, LnFault::None, &mut dx, dln1g, dln1b);
         if self.fault != BlockFault::DropSkipGradient {
             add_into(&mut dx, &dx1);
         }
@@ -504,8 +407,8 @@ impl BlockOp {
         }
         let d = self.shape.dim;
         let xt = self.axes.permute(x, d, false);
-        let (yt, saved) = self.forward_seq(&xt, p)?;
-        pool::give(xt);
+        let (yt, mut saved) = self.forward_seq(&xt, p)?;
+        saved.x_seq = Some(xt);
         let y = self.axes.permute(&yt, d, true);
         pool::give(yt);
         Ok((y, saved))
@@ -516,9 +419,9 @@ impl BlockOp {
             return self.backward_seq(x, p, dy, s);
         }
         let d = self.shape.dim;
-        let (xt, dyt) = (self.axes.permute(x, d, false), self.axes.permute(dy, d, false));
-        let (dxt, dp) = self.backward_seq(&xt, p, &dyt, s)?;
-        pool::give(xt);
+        let Some(xt) = s.x_seq.as_deref() else { bail!("{NAME}: the forward kept no permuted input") };
+        let dyt = self.axes.permute(dy, d, false);
+        let (dxt, dp) = self.backward_seq(xt, p, &dyt, s)?;
         pool::give(dyt);
         let dx = self.axes.permute(&dxt, d, true);
         pool::give(dxt);

@@ -92,6 +92,49 @@ multiversion! {
     }
 }
 
+/// `y = LN(x)` over rows of `gamma.len()`, rows split over threads.
+pub(super) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+    let c = gamma.len();
+    let rows = if c == 0 { 0 } else { x.len() / c };
+    let out = OutPtr::new(y);
+    for_parts(rows, MIN_ROWS, |_, r| {
+        // SAFETY: parts get disjoint row ranges.
+        let yr = unsafe { out.range(r.start * c..r.end * c) };
+        fwd_rows(&x[r.start * c..r.end * c], gamma, beta, eps, yr);
+    });
+}
+
+/// `dx = LN'(x, dy)`, `dgamma` and `dbeta` (all written, not accumulated), rows split over
+/// threads with per-part partial sums of dgamma and dbeta.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn backward_par(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32]) {
+    let c = gamma.len();
+    let rows = if c == 0 { 0 } else { x.len() / c };
+    let parts = parts_for(rows, MIN_ROWS);
+    // Per part: dgamma (c), dbeta (c), scratch (2c).
+    let mut partial = vec![0f32; parts * 4 * c];
+    let out = OutPtr::new(dx);
+    let pout = OutPtr::new(&mut partial);
+    let used = for_parts(rows, MIN_ROWS, |p, r| {
+        // SAFETY: disjoint row ranges of dx, and part p's own slice of `partial`.
+        let dxr = unsafe { out.range(r.start * c..r.end * c) };
+        let buf = unsafe { pout.range(p * 4 * c..(p + 1) * 4 * c) };
+        let (dg, rest) = buf.split_at_mut(c);
+        let (db, scratch) = rest.split_at_mut(c);
+        bwd_rows(&x[r.start * c..r.end * c], &dy[r.start * c..r.end * c], gamma, eps, fault, dxr, dg, db, scratch);
+    });
+    debug_assert_eq!(used, parts);
+    dgamma.fill(0.0);
+    dbeta.fill(0.0);
+    for p in 0..parts {
+        let b = &partial[p * 4 * c..];
+        for j in 0..c {
+            dgamma[j] += b[j];
+            dbeta[j] += b[c + j];
+        }
+    }
+}
+
 fn check_params(c: usize, gamma: usize, beta: usize) -> Result<()> {
     if gamma != c || beta != c {
         bail!("{NAME}: gamma ({gamma}) and beta ({beta}) must match the last axis ({c})");
@@ -111,14 +154,8 @@ impl CustomOp3 for LayerNormOp {
         let beta = cpu_f32(NAME, s3, l3)?;
         let c = *l1.dims().last().unwrap_or(&0);
         check_params(c, gamma.len(), beta.len())?;
-        let rows = if c == 0 { 0 } else { x.len() / c };
         let mut y = vec![0f32; x.len()];
-        let out = OutPtr::new(&mut y);
-        for_parts(rows, MIN_ROWS, |_, r| {
-            // SAFETY: parts get disjoint row ranges.
-            let yr = unsafe { out.range(r.start * c..r.end * c) };
-            fwd_rows(&x[r.start * c..r.end * c], gamma, beta, self.eps, yr);
-        });
+        forward_par(x, gamma, beta, self.eps, &mut y);
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -128,31 +165,9 @@ impl CustomOp3 for LayerNormOp {
         let (xg, gg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, gamma)?, F32Guard::new(NAME, &grad)?);
         let (xs, gs, dys) = (xg.slice(), gg.slice(), dyg.slice());
         let c = gs.len();
-        let rows = if c == 0 { 0 } else { xs.len() / c };
         let mut dx = vec![0f32; xs.len()];
-        let parts = parts_for(rows, MIN_ROWS);
-        // Per part: dgamma (c), dbeta (c), scratch (2c).
-        let mut partial = vec![0f32; parts * 4 * c];
-        let out = OutPtr::new(&mut dx);
-        let pout = OutPtr::new(&mut partial);
-        let used = for_parts(rows, MIN_ROWS, |p, r| {
-            // SAFETY: disjoint row ranges of dx, and part p's own slice of `partial`.
-            let dxr = unsafe { out.range(r.start * c..r.end * c) };
-            let buf = unsafe { pout.range(p * 4 * c..(p + 1) * 4 * c) };
-            let (dg, rest) = buf.split_at_mut(c);
-            let (db, scratch) = rest.split_at_mut(c);
-            bwd_rows(&xs[r.start * c..r.end * c], &dys[r.start * c..r.end * c], gs, self.eps, self.fault, dxr, dg, db, scratch);
-        });
-        debug_assert_eq!(used, parts);
-        let mut dgamma = vec![0f32; c];
-        let mut dbeta = vec![0f32; c];
-        for p in 0..parts {
-            let b = &partial[p * 4 * c..];
-            for j in 0..c {
-                dgamma[j] += b[j];
-                dbeta[j] += b[c + j];
-            }
-        }
+        let (mut dgamma, mut dbeta) = (vec![0f32; c], vec![0f32; c]);
+        backward_par(xs, dys, gs, self.eps, self.fault, &mut dx, &mut dgamma, &mut dbeta);
         drop((xg, gg, dyg));
         Ok((Some(tensor(dx, x.dims())?), Some(tensor(dgamma, &[c])?), Some(tensor(dbeta, &[c])?)))
     }

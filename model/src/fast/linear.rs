@@ -43,48 +43,74 @@ impl LinearOp {
     }
 }
 
-/// `y = x b (+ bias)` row-parallel with the AVX2 kernel.
+/// `y = x b (+ bias)`, or `y += x b` with `acc`, for x [m, k], b [k, n]: the AVX2 kernel over
+/// row ranges split across threads. Callers check `simd::has_avx2_fma()` and `n % 8 == 0`.
 #[cfg(target_arch = "x86_64")]
-fn rows_times_par(x: &[f32], b: &[f32], bias: Option<&[f32]>, k: usize, n: usize) -> Vec<f32> {
+pub(super) fn times_into(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize, acc: bool) {
     let m = x.len() / k;
-    let mut y = vec![0f32; m * n];
-    let yo = OutPtr::new(&mut y);
+    let yo = OutPtr::new(y);
     for_parts(m, MIN_ROWS, |_, r| {
-        // SAFETY: the caller checked the CPU features (LinearOp::kernel); disjoint row ranges.
-        unsafe { super::gemm_avx2::rows_times(&x[r.start * k..r.end * k], b, bias, yo.range(r.start * n..r.end * n), k, n) };
+        let (xr, yr) = (&x[r.start * k..r.end * k], unsafe { yo.range(r.start * n..r.end * n) });
+        // SAFETY: the caller checked the CPU features and n % 8 == 0; disjoint row ranges.
+        unsafe {
+            if acc {
+                super::gemm_avx2::rows_times_acc(xr, b, yr, k, n)
+            } else {
+                super::gemm_avx2::rows_times(xr, b, bias, yr, k, n)
+            }
+        }
     });
-    y
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-fn rows_times_par(_: &[f32], _: &[f32], _: Option<&[f32]>, _: usize, _: usize) -> Vec<f32> {
-    unreachable!("LinearOp::kernel is false off x86_64")
+pub(super) fn times_into(_: &[f32], _: &[f32], _: Option<&[f32]>, _: &mut [f32], _: usize, _: usize, _: bool) {
+    unreachable!("callers check for AVX2 first")
 }
 
-/// `a^T b` for a [m, o], b [m, i], rows split over threads (partial sums added at the end).
+/// `c = a^T b` for a [m, o], b [m, i] (c [o, i]), and with `db` the column sums of `a` in the
+/// same pass: rows split over threads, per-part partial sums added at the end. Callers check
+/// `simd::has_avx2_fma()` and `i % 8 == 0`.
 #[cfg(target_arch = "x86_64")]
-fn at_b_par(a: &[f32], b: &[f32], o: usize, i: usize) -> Vec<f32> {
+pub(super) fn at_b_into(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32], db: Option<&mut [f32]>) {
     let m = a.len() / o;
     let parts = parts_for(m, MIN_ROWS);
-    let mut partial = vec![0f32; parts * o * i];
+    let stride = o * i + o;
+    let mut partial = vec![0f32; parts * stride];
     let po = OutPtr::new(&mut partial);
     for_parts(m, MIN_ROWS, |p, r| {
-        // SAFETY: as in rows_times_par; part p owns its slice of `partial`.
-        unsafe { super::gemm_avx2::at_b_acc(&a[r.start * o..r.end * o], &b[r.start * i..r.end * i], o, i, po.range(p * o * i..(p + 1) * o * i)) };
+        // SAFETY: part p owns its slice of `partial`.
+        let (cw, cb) = unsafe { po.range(p * stride..(p + 1) * stride) }.split_at_mut(o * i);
+        let ar = &a[r.start * o..r.end * o];
+        // SAFETY: as in `times_into`.
+        unsafe { super::gemm_avx2::at_b_acc(ar, &b[r.start * i..r.end * i], o, i, cw) };
+        column_sums(ar, cb);
     });
-    let (first, rest) = partial.split_at_mut(o * i);
-    for p in rest.chunks_exact(o * i) {
-        for (x, y) in first.iter_mut().zip(p) {
+    let (first, rest) = partial.split_at_mut(stride);
+    for part in rest.chunks_exact(stride) {
+        for (x, y) in first.iter_mut().zip(part) {
             *x += *y;
         }
     }
-    partial.truncate(o * i);
-    partial
+    c.copy_from_slice(&first[..o * i]);
+    if let Some(db) = db {
+        db.copy_from_slice(&first[o * i..]);
+    }
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-fn at_b_par(_: &[f32], _: &[f32], _: usize, _: usize) -> Vec<f32> {
-    unreachable!("LinearOp::kernel is false off x86_64")
+pub(super) fn at_b_into(_: &[f32], _: &[f32], _: usize, _: usize, _: &mut [f32], _: Option<&mut [f32]>) {
+    unreachable!("callers check for AVX2 first")
+}
+
+/// W [out, in] -> W^T [in, out] (the `b` operand of the forward product).
+pub(super) fn transposed(w: &[f32], out: usize, inp: usize) -> Vec<f32> {
+    let mut t = vec![0f32; w.len()];
+    for o in 0..out {
+        for i in 0..inp {
+            t[i * out + o] = w[o * inp + i];
+        }
+    }
+    t
 }
 
 multiversion! {
@@ -138,13 +164,9 @@ impl CustomOp3 for LinearOp {
         let y = if self.kernel(out) && inp > 0 {
             let (x, w) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?);
             // W^T [in, out], packed once per call.
-            let mut wt = vec![0f32; inp * out];
-            for o in 0..out {
-                for i in 0..inp {
-                    wt[i * out + o] = w[o * inp + i];
-                }
-            }
-            rows_times_par(x, &wt, Some(b), inp, out)
+            let mut y = vec![0f32; m * out];
+            times_into(x, &transposed(w, out, inp), Some(b), &mut y, inp, out, false);
+            y
         } else {
             let xl = Layout::contiguous_with_offset((m, inp), x0);
             // W^T: [in, out] read from W [out, in] through its strides.
@@ -169,13 +191,18 @@ impl CustomOp3 for LinearOp {
         let m = x.elem_count() / inp.max(1);
         let g2 = grad.detach().contiguous()?.reshape((m, out))?;
         let x2 = x.detach().reshape((m, inp))?;
+        let mut db = vec![0f32; out];
         let (dx, dw) = if self.kernel(inp) {
             let (gg, xg, wg) = (F32Guard::new(NAME, &g2)?, F32Guard::new(NAME, &x2)?, F32Guard::new(NAME, w)?);
             // dx = dy W: W [out, in] is already the [k, n] operand.
-            let dx = tensor(rows_times_par(gg.slice(), wg.slice(), None, out, inp), x.dims())?;
-            let dw = at_b_par(gg.slice(), xg.slice(), out, inp);
-            (dx, tensor(dw, &[out, inp])?)
+            let mut dx = vec![0f32; m * inp];
+            times_into(gg.slice(), wg.slice(), None, &mut dx, out, inp, false);
+            let mut dw = vec![0f32; out * inp];
+            at_b_into(gg.slice(), xg.slice(), out, inp, &mut dw, Some(&mut db));
+            (tensor(dx, x.dims())?, tensor(dw, &[out, inp])?)
         } else {
+            let gg = F32Guard::new(NAME, &g2)?;
+            column_sums(gg.slice(), &mut db);
             (g2.matmul(&w.detach())?.reshape(x.dims())?, g2.t()?.matmul(&x2)?)
         };
         let dw = match self.fault {
@@ -183,24 +210,7 @@ impl CustomOp3 for LinearOp {
             // dW^T's memory read as [out, in].
             LinearFault::TransposedDw => dw.t()?.contiguous()?.reshape((out, inp))?,
         };
-        let db = {
-            let gg = F32Guard::new(NAME, &g2)?;
-            let gs = gg.slice();
-            let parts = parts_for(m, MIN_ROWS);
-            let mut partial = vec![0f32; parts * out];
-            let po = OutPtr::new(&mut partial);
-            for_parts(m, MIN_ROWS, |p, r| {
-                // SAFETY: part p owns its slice of `partial`.
-                column_sums(&gs[r.start * out..r.end * out], unsafe { po.range(p * out..(p + 1) * out) });
-            });
-            let mut db = vec![0f32; out];
-            for p in 0..parts {
-                for (d, v) in db.iter_mut().zip(&partial[p * out..(p + 1) * out]) {
-                    *d += *v;
-                }
-            }
-            tensor(db, b.dims())?
-        };
+        let db = tensor(db, b.dims())?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }

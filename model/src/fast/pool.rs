@@ -1,10 +1,10 @@
 //! A process-wide pool of f32 buffers, keyed by length, for the fused block's activations and
 //! backward temporaries. A training step asks for the same few dozen sizes every time; taking
 //! them from here instead of the allocator saves the page faults and zero-filling that fresh
-//! multi-megabyte allocations cost (about 8 % of a step before the pool).
+//! multi-megabyte allocations cost (page clearing was 7.8 % of a `perf record` profile of the
+//! per-op fused step at two threads, `potr3d bench train --threads 2 --only fused-ops`).
 //!
-//! Buffers come back with stale contents: every user overwrites what it takes (`take`), or
-//! asks for zeros (`take_zeroed`).
+//! Buffers come back with stale contents: every user overwrites all of what it takes.
 
 use std::collections::HashMap;
 use std::sync::Mutex;
@@ -34,13 +34,6 @@ pub fn take(len: usize) -> Vec<f32> {
         v
     });
     reused.unwrap_or_else(|| vec![0f32; len])
-}
-
-/// A buffer of `len` zeros.
-pub fn take_zeroed(len: usize) -> Vec<f32> {
-    let mut v = take(len);
-    v.fill(0.0);
-    v
 }
 
 /// Returns a buffer to the pool.

@@ -3,7 +3,8 @@
 //! lifter's positional encodings [K, D] and [T, 1, 1, D], and its mask token [D]).
 //!
 //! In candle the gradient of a broadcast operand is a sum over the broadcast axes through its
-//! generic strided reduction, about 15 ms per [B*T*N*K, 64] tensor on one core; here it is
+//! generic strided reduction (3.7 % of a `perf record` profile of the fused-block step at one
+//! thread, before this op); here it is
 //! one pass over the rows adding each gradient row into the `b` row it came from (per-thread
 //! partial sums, added at the end).
 
