@@ -35,7 +35,16 @@ struct Args {
 }
 
 fn parse_args() -> Result<Args> {
-    let mut a = Args { model: "models/potr3d.onnx".into(), weights: PathBuf::new(), runs: 20, warmup: 3, quick: false, profile: false, memory_only: false, time_files: vec![] };
+    let mut a = Args {
+        model: "models/potr3d.onnx".into(),
+        weights: PathBuf::new(),
+        runs: 20,
+        warmup: 3,
+        quick: false,
+        profile: false,
+        memory_only: false,
+        time_files: vec![],
+    };
     let mut it = std::env::args().skip(1);
     while let Some(arg) = it.next() {
         match arg.as_str() {
@@ -46,7 +55,9 @@ fn parse_args() -> Result<Args> {
             "--memory-only" => a.memory_only = true,
             "--time-file" => a.time_files.push(it.next().context("--time-file needs a path")?.into()),
             "--bench" => {} // passed by cargo bench
-            other => bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile, --memory-only, --time-file PATH"),
+            other => {
+                bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile, --memory-only, --time-file PATH")
+            }
         }
     }
     if a.runs < 1 {
@@ -109,7 +120,7 @@ fn tract_plan(path: &Path, shape: Option<(usize, usize, usize, usize)>, transfor
         let t = tract_onnx::tract_core::transform::get_transform(name)?.with_context(|| format!("tract has no transform {name}"))?;
         t.transform(&mut typed)?;
     }
-    Ok(typed.into_optimized()?.into_runnable()?)
+    typed.into_optimized()?.into_runnable()
 }
 
 /// A clip of `n` synthetic walkers seen by a 1280x720 camera: the kind of input the runtime
@@ -145,7 +156,10 @@ fn matmul_model(n: usize, path: &Path) -> Result<()> {
                 elem_type: pb::tensor_proto::DataType::Float as i32,
                 shape: Some(pb::TensorShapeProto {
                     dim: (0..2)
-                        .map(|_| pb::tensor_shape_proto::Dimension { value: Some(pb::tensor_shape_proto::dimension::Value::DimValue(n as i64)), ..Default::default() })
+                        .map(|_| pb::tensor_shape_proto::Dimension {
+                            value: Some(pb::tensor_shape_proto::dimension::Value::DimValue(n as i64)),
+                            ..Default::default()
+                        })
                         .collect(),
                 }),
             })),
@@ -155,7 +169,13 @@ fn matmul_model(n: usize, path: &Path) -> Result<()> {
     };
     let graph = pb::GraphProto {
         name: "matmul".into(),
-        node: vec![pb::NodeProto { input: vec!["A".into(), "B".into()], output: vec!["C".into()], op_type: "MatMul".into(), name: "mm".into(), ..Default::default() }],
+        node: vec![pb::NodeProto {
+            input: vec!["A".into(), "B".into()],
+            output: vec!["C".into()],
+            op_type: "MatMul".into(),
+            name: "mm".into(),
+            ..Default::default()
+        }],
         input: vec![value("A"), value("B")],
         output: vec![value("C")],
         ..Default::default()
@@ -183,7 +203,12 @@ fn matmul_peak(args: &Args, dir: &Path) -> Result<Vec<(&'static str, usize, f64)
     let plan = tract_onnx::onnx().model_for_path(&path)?.into_optimized()?.into_runnable()?;
     let ta = Tensor::from_shape(&[n, n], &a)?;
     for threads in [1, 2] {
-        let s = multithread_tract_scope(tract_executor(threads), || time_runs(2, runs, || Ok(drop(plan.run(tvec![ta.clone().into(), ta.clone().into()])?))))?;
+        let s = multithread_tract_scope(tract_executor(threads), || {
+            time_runs(2, runs, || {
+                let _: () = drop(plan.run(tvec![ta.clone().into(), ta.clone().into()])?);
+                Ok(())
+            })
+        })?;
         out.push(("tract (tract-linalg)", threads, flops / s.median * 1e-9));
     }
     for threads in [1, 2] {
@@ -197,7 +222,10 @@ fn matmul_peak(args: &Args, dir: &Path) -> Result<Vec<(&'static str, usize, f64)
     let ca = candle_core::Tensor::from_slice(&a, (n, n), &Device::Cpu)?;
     for threads in [1, 2] {
         set_candle_threads(threads);
-        let s = time_runs(2, runs, || Ok(drop(ca.matmul(&ca)?)))?;
+        let s = time_runs(2, runs, || {
+            let _: () = drop(ca.matmul(&ca)?);
+            Ok(())
+        })?;
         out.push(("candle (gemm)", threads, flops / s.median * 1e-9));
     }
     Ok(out)
@@ -221,30 +249,59 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
     let inputs = tract_inputs(batch)?;
     for &th in threads {
         set_candle_threads(th);
-        let s = time_runs(warmup, runs, || Ok(drop(lifter.infer(batch, &dev)?)))?;
+        let s = time_runs(warmup, runs, || {
+            let _: () = drop(lifter.infer(batch, &dev)?);
+            Ok(())
+        })?;
         rows.push(Row { engine: "candle forward".into(), threads: th, stats: s });
         if let Some(plan) = &symbolic {
-            let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(plan.run(inputs.clone())?))))?;
+            let s = multithread_tract_scope(tract_executor(th), || {
+                time_runs(warmup, runs, || {
+                    let _: () = drop(plan.run(inputs.clone())?);
+                    Ok(())
+                })
+            })?;
             rows.push(Row { engine: "tract, B/T/N symbolic".into(), threads: th, stats: s });
         }
-        let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(concrete.run(inputs.clone())?))))?;
+        let s = multithread_tract_scope(tract_executor(th), || {
+            time_runs(warmup, runs, || {
+                let _: () = drop(concrete.run(inputs.clone())?);
+                Ok(())
+            })
+        })?;
         rows.push(Row { engine: "tract, shape concretised".into(), threads: th, stats: s });
         if with_symbolic {
             // Four clips in one run (B=4), timed per clip: what batching windows would buy.
             let b4 = stack4(batch);
             let plan4 = tract_plan(onnx, Some((4, batch.t, batch.n, batch.k)), &[])?;
             let in4 = tract_inputs(&b4)?;
-            let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(plan4.run(in4.clone())?))))?;
+            let s = multithread_tract_scope(tract_executor(th), || {
+                time_runs(warmup, runs, || {
+                    let _: () = drop(plan4.run(in4.clone())?);
+                    Ok(())
+                })
+            })?;
             rows.push(Row { engine: "tract, concretised, B=4 (per clip)".into(), threads: th, stats: per_clip(s, 4) });
             let mut ort = common::OrtModel::load(onnx, th);
-            let s = time_runs(warmup, runs, || Ok(drop(ort.run(&b4))))?;
+            let s = time_runs(warmup, runs, || {
+                drop(ort.run(&b4));
+                Ok(())
+            })?;
             rows.push(Row { engine: "onnxruntime, B=4 (per clip)".into(), threads: th, stats: per_clip(s, 4) });
             let model = potr3d_runtime::Model::load(onnx)?;
-            let s = multithread_tract_scope(tract_executor(th), || time_runs(warmup, runs, || Ok(drop(model.run(batch)?))))?;
+            let s = multithread_tract_scope(tract_executor(th), || {
+                time_runs(warmup, runs, || {
+                    let _: () = drop(model.run(batch)?);
+                    Ok(())
+                })
+            })?;
             rows.push(Row { engine: "tract via potr3d-runtime (plan per shape)".into(), threads: th, stats: s });
         }
         let mut ort = common::OrtModel::load(onnx, th);
-        let s = time_runs(warmup, runs, || Ok(drop(ort.run(batch))))?;
+        let s = time_runs(warmup, runs, || {
+            drop(ort.run(batch));
+            Ok(())
+        })?;
         rows.push(Row { engine: "onnxruntime".into(), threads: th, stats: s });
     }
     Ok(rows)
@@ -273,7 +330,11 @@ fn profile_tract(plan: &std::sync::Arc<TypedRunnableModel>, inputs: &TVec<TValue
     let mut v: Vec<_> = per_op.into_iter().collect();
     v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
     let total: f64 = v.iter().map(|x| x.1 .0).sum();
-    println!("\n## tract profile (concretised plan, 1 thread, {runs} runs): {} nodes, {:.2} ms per run\n", plan.model().nodes().len(), total / runs as f64 * 1e3);
+    println!(
+        "\n## tract profile (concretised plan, 1 thread, {runs} runs): {} nodes, {:.2} ms per run\n",
+        plan.model().nodes().len(),
+        total / runs as f64 * 1e3
+    );
     println!("| op | nodes | ms per run | share |");
     println!("|---|---|---|---|");
     for (op, (t, n)) in v.iter().take(15) {
@@ -285,7 +346,14 @@ fn profile_tract(plan: &std::sync::Arc<TypedRunnableModel>, inputs: &TVec<TValue
 /// Four copies of a batch-of-one as one batch of four.
 fn stack4(b: &InputBatch) -> InputBatch {
     let rep = |v: &Vec<f32>| v.iter().copied().cycle().take(4 * v.len()).collect::<Vec<f32>>();
-    InputBatch { b: 4 * b.b, keypoints: rep(&b.keypoints), confidence: rep(&b.confidence), intrinsics: rep(&b.intrinsics), image_size: rep(&b.image_size), ..b.clone() }
+    InputBatch {
+        b: 4 * b.b,
+        keypoints: rep(&b.keypoints),
+        confidence: rep(&b.confidence),
+        intrinsics: rep(&b.intrinsics),
+        image_size: rep(&b.image_size),
+        ..b.clone()
+    }
 }
 
 fn per_clip(s: Stats, clips: usize) -> Stats {
@@ -314,7 +382,9 @@ fn peak_rss_kib(args: &[&str]) -> Result<(i64, f64)> {
     let mut peak = 0i64;
     let status = loop {
         if let Ok(text) = std::fs::read_to_string(&status_path) {
-            if let Some(kib) = text.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()) {
+            if let Some(kib) =
+                text.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok())
+            {
                 peak = peak.max(kib);
             }
         }
@@ -371,7 +441,11 @@ fn main() -> Result<()> {
 
     // 2. The shipped shape: B=1, T=T_max, N=3.
     let n = 3;
-    let batch = if std::env::var("POTR3D_BENCH_RANDOM_INPUT").is_ok() { InputBatch::random(1, cfg.t_max, n, k, 1) } else { walking_batch(cfg.t_max, n, 1)? };
+    let batch = if std::env::var("POTR3D_BENCH_RANDOM_INPUT").is_ok() {
+        InputBatch::random(1, cfg.t_max, n, k, 1)
+    } else {
+        walking_batch(cfg.t_max, n, 1)?
+    };
     if args.profile {
         for transforms in [&[][..], &["detect_sdpa"][..]] {
             let plan = tract_plan(&args.model, Some((1, cfg.t_max, n, k)), transforms)?;
@@ -472,7 +546,10 @@ fn time_files(args: &Args) -> Result<()> {
         let n: usize = shape.iter().product();
         let data: Vec<f32> = (0..n).map(|i| ((i * 7919) % 1013) as f32 / 101.3 - 5.0).collect();
         let input = Tensor::from_shape(&shape, &data)?;
-        let t = time_runs(args.warmup, args.runs, || Ok(drop(plan.run(tvec![input.clone().into()])?)))?;
+        let t = time_runs(args.warmup, args.runs, || {
+            let _: () = drop(plan.run(tvec![input.clone().into()])?);
+            Ok(())
+        })?;
         let mut session = ort::session::Session::builder(common::ort_env())?
             .with_intra_threads(1)
             .map_err(|e| anyhow::anyhow!("{e}"))?

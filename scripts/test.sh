@@ -3,6 +3,10 @@
 # test, the equivalence suite against onnxruntime and the onnx checker included.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Style first: rustfmt.toml is the style, and clippy's warnings are errors (the project's lint
+# choices are in Cargo.toml's [workspace.lints]).
+cargo fmt --all --check
+cargo clippy --release --locked --workspace --all-targets -- -D warnings
 ./scripts/setup-python.sh
 export POTR3D_PYTHON="$PWD/.venv/bin/python"
 # The wheel's versioned library file (the unversioned name does not exist in the wheel).

@@ -141,14 +141,23 @@ fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], path: Tr
     let dev = candle_core::Device::Cpu;
     let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
     let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-    let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
+    let o = StepOptions {
+        lr: 1e-4,
+        lambda: 1.0,
+        root_weight: 1.0,
+        clip: 1.0,
+        rel_weight: 1.0,
+        loss: potr3d_model::trainer::LossKind::Absolute,
+    };
     let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
     for (s, b) in batches.iter().enumerate() {
         let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
         let t0 = std::time::Instant::now();
         let st = match path {
             TrainPath::Naive => train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?,
-            TrainPath::FusedOps => train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng).with_fused_blocks(false), o)?,
+            TrainPath::FusedOps => {
+                train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng).with_fused_blocks(false), o)?
+            }
             TrainPath::FusedBlocks => train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?,
         };
         let dt = t0.elapsed().as_secs_f64();
@@ -214,7 +223,9 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
     let aug = potr3d_augment::AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, persons_min: cfg.n_max, ..Default::default() };
     let gen = potr3d_augment::Generator::new(aug, data::load_motions(&data, 2)?, seed)?;
     let batches: Vec<TrainBatch> = (0..steps + 1)
-        .map(|s| TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, threads)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from))
+        .map(|s| {
+            TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, threads)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from)
+        })
         .collect::<Result<_>>()?;
     if let Some(path) = only {
         // Child mode: one path, its medians as JSON on stdout.
@@ -223,7 +234,14 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
         return Ok(());
     }
     let mut child = std::process::Command::new(std::env::current_exe()?);
-    child.args(["bench", "train", "--data"]).arg(&data).args(["--batch", &batch.to_string(), "--steps", &steps.to_string(), "--seed", &seed.to_string()]);
+    child.args(["bench", "train", "--data"]).arg(&data).args([
+        "--batch",
+        &batch.to_string(),
+        "--steps",
+        &steps.to_string(),
+        "--seed",
+        &seed.to_string(),
+    ]);
     child.args(["--threads", &threads.to_string(), "--only", "naive"]).env("POTR3D_DEFAULT_ALLOCATOR", "1");
     if let Some(p) = &config {
         child.arg("--config").arg(p);
@@ -241,7 +259,10 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
     ];
     let peak = candle_matmul_peak()?;
     let flops = 3.0 * batch as f64 * cfg.flops_per_clip(cfg.t_max, cfg.n_max) as f64;
-    println!("{} (D={} L={} T={} N={}), batch {batch}, {threads} thread(s); candle matmul peak {peak:.1} GFLOP/s (1024^3 f32, same threads)\n", cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max);
+    println!(
+        "{} (D={} L={} T={} N={}), batch {batch}, {threads} thread(s); candle matmul peak {peak:.1} GFLOP/s (1024^3 f32, same threads)\n",
+        cfg.name, cfg.dim, cfg.layers, cfg.t_max, cfg.n_max
+    );
     println!("| path | forward s | backward s | update s | step s | steps/s | clips/s | GFLOP/s (3 x forward FLOPs) | of matmul peak | speed-up |");
     println!("|---|---|---|---|---|---|---|---|---|---|");
     let base = rows[0].1.step;
@@ -249,14 +270,25 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
         let g = flops / t.step * 1e-9;
         println!(
             "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {g:.1} | {:.0} % | {:.1}x |",
-            t.forward, t.backward, t.update, t.step, 1.0 / t.step, batch as f64 / t.step, 100.0 * g / peak, base / t.step
+            t.forward,
+            t.backward,
+            t.update,
+            t.step,
+            1.0 / t.step,
+            batch as f64 / t.step,
+            100.0 * g / peak,
+            base / t.step
         );
     }
     println!("\n(medians of {steps} steps after one warm-up step, the same batches for every path)");
     if let Some(path) = plot {
         let bars: Vec<potr3d_core::plot::Bar> = rows
             .iter()
-            .map(|(name, t)| potr3d_core::plot::Bar { label: name, value: t.step, note: format!("{:.3} s  {:.1}x  {:.1} gflop/s", t.step, base / t.step, flops / t.step * 1e-9) })
+            .map(|(name, t)| potr3d_core::plot::Bar {
+                label: name,
+                value: t.step,
+                note: format!("{:.3} s  {:.1}x  {:.1} gflop/s", t.step, base / t.step, flops / t.step * 1e-9),
+            })
             .collect();
         let title = format!("training step, {} d{} l{}, batch {batch}, {threads} thread(s)", cfg.name, cfg.dim, cfg.layers);
         let png = potr3d_core::plot::bar_chart(&title, &bars, [0, 110, 170], 1100).to_png();
@@ -283,7 +315,11 @@ fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize)
         let t0 = std::time::Instant::now();
         let (tracks, _) = input::read_input(&path, &flags, model.info().mask_threshold)?;
         let t1 = std::time::Instant::now();
-        let poses = model.lift(&tracks, &LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::KeepMostConfident }, &mut |_, _| {})?;
+        let poses = model.lift(
+            &tracks,
+            &LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::KeepMostConfident },
+            &mut |_, _| {},
+        )?;
         let t2 = std::time::Instant::now();
         std::hint::black_box(poses);
         track_s.push((t1 - t0).as_secs_f64());

@@ -45,7 +45,8 @@ pub fn load_for_evaluation(dir: &Path, threads: usize) -> Result<Vec<Sequence>> 
 
 fn load_any(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
     let files = bvh_files(dir)?;
-    let bar = ProgressBar::new(files.len() as u64).with_style(ProgressStyle::with_template("loading motion [{bar:30}] {pos}/{len} files {elapsed}").expect("template"));
+    let bar = ProgressBar::new(files.len() as u64)
+        .with_style(ProgressStyle::with_template("loading motion [{bar:30}] {pos}/{len} files {elapsed}").expect("template"));
     let threads = threads.clamp(1, files.len());
     let chunk = files.len().div_ceil(threads);
     let results: Vec<Result<Vec<Sequence>>> = std::thread::scope(|s| {

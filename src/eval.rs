@@ -11,6 +11,7 @@
 use crate::data;
 use anyhow::{bail, Context, Result};
 use potr3d_augment::{occlusion, AugmentConfig, Clip, Generator, Visibility, K};
+use potr3d_core::baselines;
 use potr3d_core::batch::InputBatch;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
 use potr3d_core::rng::Rng;
@@ -58,8 +59,11 @@ pub fn unseen_views(base: &AugmentConfig) -> AugmentConfig {
     }
 }
 
+/// One holdout pair: the two motions' names and their time-aligned frames.
+type Pair = (Vec<String>, Vec<Vec<[[f32; 3]; K]>>);
+
 /// Pairs `SS_TT.bvh` with `(SS+1)_TT.bvh` for even SS: the CMU two-subject trials.
-fn holdout_pairs(motions: Vec<potr3d_augment::Sequence>) -> Result<Vec<(Vec<String>, Vec<Vec<[[f32; 3]; K]>>)>> {
+fn holdout_pairs(motions: Vec<potr3d_augment::Sequence>) -> Result<Vec<Pair>> {
     let parse = |n: &str| -> Option<(u32, u32)> {
         let stem = Path::new(n).file_stem()?.to_str()?;
         let (a, b) = stem.split_once('_')?;
@@ -129,9 +133,76 @@ pub struct EvalReport {
     pub clips: usize,
     pub all: Metrics,
     pub occluded: Metrics,
+    /// The simple lifters of `potr3d_core::baselines` on the same clips, all joints.
+    pub baselines: Baselines,
 }
 
-pub fn evaluate(model_path: &Path, data_dir: &Path, protocol: &str, clips_n: usize, seed: u64, views: usize) -> Result<EvalReport> {
+#[derive(serde::Serialize)]
+pub struct Baselines {
+    /// Every keypoint back-projected at the depth of a 0.46 m torso.
+    pub flat: Metrics,
+    /// The mean training pose at the model's root.
+    pub mean_pose: Metrics,
+    /// Ridge least squares from normalised 2D to the root-relative pose (fitted on training
+    /// clips), at the model's root.
+    pub linear: Metrics,
+    /// Person-frames the mean pose and the linear lifter were fitted on.
+    pub fitted_on: usize,
+}
+
+/// Clips of the training split the mean pose and the linear lifter are fitted on.
+const BASELINE_FIT_CLIPS: usize = 384;
+/// The linear lifter's ridge, per sample.
+const LINEAR_RIDGE: f64 = 1e-4;
+
+type Pose = [[f32; 3]; K];
+
+fn person_track(c: &Clip, n: usize, threshold: f32) -> (Vec<[[f32; 2]; K]>, Vec<[bool; K]>) {
+    let kp = (0..c.t).map(|t| std::array::from_fn(|k| c.keypoint(t, n, k))).collect();
+    let valid = (0..c.t).map(|t| std::array::from_fn(|k| c.confidence[c.index_of(t, n, k)] >= threshold)).collect();
+    (kp, valid)
+}
+
+fn truth_pose(c: &Clip, t: usize, n: usize) -> Pose {
+    std::array::from_fn(|k| c.joint(t, n, k))
+}
+
+/// The mean pose and the linear lifter, fitted on clips of the training split of `train_dir`.
+fn fit_baselines(
+    train_dir: &Path,
+    base: &AugmentConfig,
+    threshold: f32,
+    seed: u64,
+) -> Result<(baselines::MeanPose, baselines::LinearLifter, usize)> {
+    let motions = data::load_motions(train_dir, 2).with_context(|| "the baselines are fitted on the training split: pass --train-data")?;
+    let (train, _) = potr3d_model::trainer::split_motions(motions, potr3d_model::trainer::TrainConfig::default().val_fraction);
+    let clips = Generator::new(base.clone(), train, seed ^ 0xba5e)?.clips(0, BASELINE_FIT_CLIPS, 2)?;
+    let mut samples = vec![];
+    for c in &clips {
+        for n in 0..c.persons {
+            let (kp, valid) = person_track(c, n, threshold);
+            for t in 0..c.t {
+                if valid[t].iter().any(|&v| v) {
+                    samples.push((kp[t], valid[t], truth_pose(c, t, n)));
+                }
+            }
+        }
+    }
+    let poses: Vec<Pose> = samples.iter().map(|s| s.2).collect();
+    let mean = baselines::MeanPose::fit(&poses).context("no person-frame to fit the mean pose on")?;
+    let linear = baselines::LinearLifter::fit(&samples, LINEAR_RIDGE).context("the linear lifter's normal equations are singular")?;
+    Ok((mean, linear, samples.len()))
+}
+
+pub fn evaluate(
+    model_path: &Path,
+    data_dir: &Path,
+    train_dir: &Path,
+    protocol: &str,
+    clips_n: usize,
+    seed: u64,
+    views: usize,
+) -> Result<EvalReport> {
     let model = EvalModel::load(model_path)?;
     let (t_max, n_max, threshold) = model.limits();
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
@@ -140,13 +211,15 @@ pub fn evaluate(model_path: &Path, data_dir: &Path, protocol: &str, clips_n: usi
         "val" | "unseen-views" => {
             let motions = data::load_motions(data_dir, 2)?;
             let (_, val) = potr3d_model::trainer::split_motions(motions, potr3d_model::trainer::TrainConfig::default().val_fraction);
-            let cfg = if protocol == "val" { base } else { unseen_views(&base) };
+            let cfg = if protocol == "val" { base.clone() } else { unseen_views(&base) };
             Generator::new(cfg, val, seed)?.clips(0, clips_n, 2)?
         }
         "holdout" => holdout_clips(&base, data_dir, views, seed)?,
         other => bail!("unknown protocol {other}: use val, unseen-views or holdout"),
     };
+    let (mean_pose, linear, fitted_on) = fit_baselines(train_dir, &base, threshold, seed)?;
     let (mut all, mut occ) = (MetricSums::default(), MetricSums::default());
+    let (mut flat_s, mut mean_s, mut lin_s) = (MetricSums::default(), MetricSums::default(), MetricSums::default());
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
         let pred = model.run(&clip_batch(c)).with_context(|| format!("clip {}", c.index))?;
@@ -160,38 +233,100 @@ pub fn evaluate(model_path: &Path, data_dir: &Path, protocol: &str, clips_n: usi
             let present: Vec<bool> = (0..c.t).map(|t| (0..K).any(|k| c.confidence[c.index_of(t, n, k)] >= threshold)).collect();
             accumulate(&mut all, &p, &truth, &present, &|_, _| true);
             accumulate(&mut occ, &p, &truth, &present, &|t, k| c.visibility[c.index_of(t, n, k)] != Visibility::Visible);
+            // Baselines, on the same frames. The flat skeleton places its own root; the others
+            // stand at the model's.
+            let (kp, valid) = person_track(c, n, threshold);
+            let flat = baselines::flat_skeleton(&baselines::Track2d { keypoints: &kp, valid: &valid }, &c.intrinsics);
+            // None only where the person has no valid keypoint, a frame no metric counts.
+            let flat: Vec<Vec<[f32; 3]>> = flat.iter().map(|f| f.map_or_else(|| vec![[0.0; 3]; K], |f| f.to_vec())).collect();
+            accumulate(&mut flat_s, &flat, &truth, &present, &|_, _| true);
+            let mean: Vec<Vec<[f32; 3]>> = p.iter().map(|m| mean_pose.place(m[0]).to_vec()).collect();
+            accumulate(&mut mean_s, &mean, &truth, &present, &|_, _| true);
+            let lin: Vec<Vec<[f32; 3]>> = (0..c.t)
+                .map(|t| {
+                    let root = p[t][0];
+                    let off = linear.offsets(&kp[t], &valid[t]).unwrap_or([[0.0; 3]; K]);
+                    off.iter().map(|o| [root[0] + o[0], root[1] + o[1], root[2] + o[2]]).collect()
+                })
+                .collect();
+            accumulate(&mut lin_s, &lin, &truth, &present, &|_, _| true);
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(EvalReport { protocol: protocol.into(), model: model_path.display().to_string(), clips: clips.len(), all: all.summary(), occluded: occ.summary() })
+    Ok(EvalReport {
+        protocol: protocol.into(),
+        model: model_path.display().to_string(),
+        clips: clips.len(),
+        all: all.summary(),
+        occluded: occ.summary(),
+        baselines: Baselines { flat: flat_s.summary(), mean_pose: mean_s.summary(), linear: lin_s.summary(), fitted_on },
+    })
 }
 
 pub fn markdown(r: &EvalReport) -> String {
     let row = |name: &str, m: &Metrics| {
         format!(
-            "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
-            m.joints, m.mpjpe_abs_mm, m.mpjpe_rel_mm, m.mpjve_abs_mm, m.mpjve_rel_mm, m.pck_abs, m.pck_rel
+            "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} |",
+            m.joints,
+            m.mpjpe_abs_mm,
+            m.mpjpe_rel_mm,
+            m.pa_mpjpe_mm,
+            m.mpjve_abs_mm,
+            m.mpjve_rel_mm,
+            m.pck_abs,
+            m.pck_rel,
+            m.bone_err_mm,
+            m.shoulder_ratio,
+            m.hip_ratio
         )
     };
+    let b = &r.baselines;
     format!(
-        "protocol {} ({} clips), model {}\n\n| joints | count | MPJPE abs (mm) | MPJPE rel (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) |\n|---|---|---|---|---|---|---|---|\n{}\n{}\n",
+        "protocol {} ({} clips), model {}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
         r.protocol,
         r.clips,
         r.model,
-        row("all", &r.all),
-        row("occluded", &r.occluded)
+        row("model, all joints", &r.all),
+        row("model, occluded joints", &r.occluded),
+        row("baseline: flat skeleton", &b.flat),
+        row("baseline: mean pose", &b.mean_pose),
+        row("baseline: linear lifter", &b.linear),
+        b.fitted_on,
     )
 }
 
-pub fn run(model: PathBuf, data: PathBuf, protocol: String, clips: usize, seed: u64, views: usize, out: Option<PathBuf>) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    model: PathBuf,
+    data: PathBuf,
+    train_data: Option<PathBuf>,
+    protocol: String,
+    clips: usize,
+    seed: u64,
+    views: usize,
+    out: Option<PathBuf>,
+) -> Result<()> {
     if clips == 0 || views == 0 {
         bail!("--clips and --views must be positive");
     }
-    let r = evaluate(&model, &data, &protocol, clips, seed, views)?;
+    let train_dir = match (train_data, protocol.as_str()) {
+        (Some(p), _) => p,
+        (None, "holdout") => {
+            // ../shared/data/holdout/cmu-pairs -> ../shared/data/train
+            let guess = data.parent().and_then(|p| p.parent()).map(|p| p.join("train"));
+            match guess {
+                Some(g) if g.is_dir() => g,
+                _ => bail!("{}: the holdout protocol fits its baselines on training clips: pass --train-data", data.display()),
+            }
+        }
+        (None, _) => data.clone(),
+    };
+    let r = evaluate(&model, &data, &train_dir, &protocol, clips, seed, views)?;
     print!("{}", markdown(&r));
     if let Some(p) = out {
-        potr3d_core::formats::write_atomic(&p, &serde_json::to_vec_pretty(&r)?).with_context(|| format!("{}: cannot write", p.display()))?;
+        potr3d_core::formats::write_atomic(&p, &serde_json::to_vec_pretty(&r)?)
+            .with_context(|| format!("{}: cannot write", p.display()))?;
     }
     Ok(())
 }

@@ -99,7 +99,10 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
                 people: f
                     .detections
                     .iter()
-                    .map(|d| potr3d_core::formats::Person2d { id: d.track_id.expect("checked"), keypoints: d.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() })
+                    .map(|d| potr3d_core::formats::Person2d {
+                        id: d.track_id.expect("checked"),
+                        keypoints: d.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
+                    })
                     .collect(),
             })
             .collect()
@@ -109,11 +112,17 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
             .map(|f| {
                 f.detections
                     .iter()
-                    .map(|d| potr3d_track::Detection { keypoints: d.keypoints.to_vec(), score: d.score, bbox: d.bbox, embedding: d.embedding.clone() })
+                    .map(|d| potr3d_track::Detection {
+                        keypoints: d.keypoints.to_vec(),
+                        score: d.score,
+                        bbox: d.bbox,
+                        embedding: d.embedding.clone(),
+                    })
                     .collect()
             })
             .collect();
-        let ids = potr3d_track::track_sequence(&dets, &potr3d_track::TrackerConfig::default()).with_context(|| format!("{}: tracking", path.display()))?;
+        let ids = potr3d_track::track_sequence(&dets, &potr3d_track::TrackerConfig::default())
+            .with_context(|| format!("{}: tracking", path.display()))?;
         potr3d_track::to_frames2d(&dets, &ids, first).with_context(|| format!("{}: tracking", path.display()))?
     };
     let tracks_count = {
@@ -133,5 +142,14 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
     };
     let mut tracks = Tracks2d::validate(file, &path.display().to_string(), threshold)?;
     tracks.camera_defaulted = camera.focal.is_none();
-    Ok((tracks, InputKind::Coco { detections, tracked: !all_tracked, tracks: tracks_count, skipped_categories: skipped.other_categories, skipped_empty: skipped.all_zero }))
+    Ok((
+        tracks,
+        InputKind::Coco {
+            detections,
+            tracked: !all_tracked,
+            tracks: tracks_count,
+            skipped_categories: skipped.other_categories,
+            skipped_empty: skipped.all_zero,
+        },
+    ))
 }

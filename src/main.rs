@@ -77,6 +77,10 @@ enum Command {
         views: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The training data the mean-pose and linear baselines are fitted on (its training
+        /// split); defaults to --data, or to ../../train beside a holdout folder.
+        #[arg(long)]
+        train_data: Option<PathBuf>,
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -234,7 +238,9 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
-        Command::Eval { model, data, protocol, clips, views, seed, out } => eval::run(model, data, protocol, clips, seed, views, out),
+        Command::Eval { model, data, train_data, protocol, clips, views, seed, out } => {
+            eval::run(model, data, train_data, protocol, clips, seed, views, out)
+        }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
     };
@@ -312,13 +318,15 @@ fn lift(a: LiftArgs) -> Result<()> {
             if *tracked { " found by the tracker" } else { "" }
         );
     }
-    let bar = ProgressBar::new(0).with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
+    let bar = ProgressBar::new(0)
+        .with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
     bar.set_message("lifting");
-    let poses = model.lift(&tracks, &LiftOptions { overlap: a.overlap, too_many }, &mut |done, total| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-    })
-    .with_context(|| a.input.display().to_string())?;
+    let poses = model
+        .lift(&tracks, &LiftOptions { overlap: a.overlap, too_many }, &mut |done, total| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        })
+        .with_context(|| a.input.display().to_string())?;
     bar.finish_and_clear();
     let json = serde_json::to_vec(&poses).context("serialising the poses")?;
     write_atomic(&a.out, &json).with_context(|| format!("{}: cannot write", a.out.display()))?;
@@ -418,10 +426,20 @@ impl potr3d_core::formats::Tracks2dSink for LiftSink<'_> {
         if let Some(w) = &mut self.tracks {
             let file_frame = potr3d_core::formats::Frame2d {
                 frame: f.frame,
-                people: f.people.iter().map(|p| potr3d_core::formats::Person2d { id: p.id, keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() }).collect(),
+                people: f
+                    .people
+                    .iter()
+                    .map(|p| potr3d_core::formats::Person2d {
+                        id: p.id,
+                        keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
+                    })
+                    .collect(),
             };
             if let Err(e) = w.frame(&file_frame) {
-                self.tracks_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.tracks_out.as_ref().expect("tracks writer").display())));
+                self.tracks_error = Some(
+                    anyhow::Error::new(e)
+                        .context(format!("{}: cannot write", self.args.tracks_out.as_ref().expect("tracks writer").display())),
+                );
                 self.tracks = None;
             }
         }
@@ -447,7 +465,8 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         Some("keep-most-confident") => potr3d_runtime::TooManyPersons::KeepMostConfident,
         _ => potr3d_runtime::TooManyPersons::Refuse,
     };
-    let bar = ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
+    let bar =
+        ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
     let mut sink = LiftSink {
         model,
         args: a,
@@ -532,7 +551,8 @@ fn augment_config(path: &Option<PathBuf>) -> Result<potr3d_augment::AugmentConfi
     Ok(match path {
         Some(p) => {
             let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-            let cfg: potr3d_augment::AugmentConfig = serde_json::from_str(&text).with_context(|| format!("{}: not an augmentation config", p.display()))?;
+            let cfg: potr3d_augment::AugmentConfig =
+                serde_json::from_str(&text).with_context(|| format!("{}: not an augmentation config", p.display()))?;
             cfg.validate().with_context(|| p.display().to_string())?;
             cfg
         }
@@ -567,7 +587,13 @@ fn augment(a: AugmentArgs) -> Result<()> {
     if let Some(p) = &a.tracks2d {
         let file = potr3d_augment::export::to_file(&clips[..1], &cfg, a.seed);
         write_atomic(p, &serde_json::to_vec(&file.clips[0].tracks)?).with_context(|| format!("{}: cannot write", p.display()))?;
-        println!("wrote {} (clip {} as potr3d.tracks2d.v1, {} people, {} frames)", p.display(), clips[0].index, clips[0].persons, clips[0].t);
+        println!(
+            "wrote {} (clip {} as potr3d.tracks2d.v1, {} people, {} frames)",
+            p.display(),
+            clips[0].index,
+            clips[0].persons,
+            clips[0].t
+        );
     }
     Ok(())
 }
@@ -586,23 +612,37 @@ fn train_config(path: &Option<PathBuf>) -> Result<potr3d_model::trainer::TrainCo
 fn plot_run(dir: &std::path::Path) -> Result<()> {
     use potr3d_core::plot::{line_plot, Series};
     let text = std::fs::read_to_string(dir.join("log.jsonl")).unwrap_or_default();
-    let (mut train, mut val) = (vec![], vec![]);
+    let (mut train, mut val, mut val_rel, mut val_pa) = (vec![], vec![], vec![], vec![]);
     let mut ema: Option<f64> = None;
     for line in text.lines() {
         let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
         let step = v["step"].as_f64().unwrap_or(0.0);
         if let Some(m) = v["val"]["mpjpe_abs_mm"].as_f64() {
             val.push((step, m));
+            if let Some(r) = v["val"]["mpjpe_rel_mm"].as_f64() {
+                val_rel.push((step, r));
+            }
+            if let Some(r) = v["val"]["pa_mpjpe_mm"].as_f64() {
+                val_pa.push((step, r));
+            }
         } else if let Some(m) = v["mpjpe_mm"].as_f64() {
             let e = ema.map_or(m, |e| 0.98 * e + 0.02 * m);
             ema = Some(e);
             train.push((step, e));
         }
     }
-    let c = line_plot("mpjpe (mm)", "step", &[
-        Series { label: "train (ema)", colour: [0, 90, 200], points: &train },
-        Series { label: "validation", colour: [220, 30, 30], points: &val },
-    ], 720, 420);
+    let c = line_plot(
+        "mpjpe (mm)",
+        "step",
+        &[
+            Series { label: "train (ema)", colour: [0, 90, 200], points: &train },
+            Series { label: "validation abs", colour: [220, 30, 30], points: &val },
+            Series { label: "validation rel", colour: [20, 150, 60], points: &val_rel },
+            Series { label: "validation PA", colour: [150, 60, 200], points: &val_pa },
+        ],
+        720,
+        420,
+    );
     let p = dir.join("loss.png");
     write_atomic(&p, &c.to_png()).with_context(|| format!("{}: cannot write", p.display()))
 }
@@ -621,29 +661,44 @@ fn train(a: TrainArgs) -> Result<()> {
     println!(
         "{} {} at step {} of {} ({} parameters); run folder {}",
         if t.step > 0 { "resuming" } else { "training" },
-        cfg.model.name, t.step, cfg.steps, t.model.lifter.param_count(), a.out.display()
+        cfg.model.name,
+        t.step,
+        cfg.steps,
+        t.model.lifter.param_count(),
+        a.out.display()
     );
     let end = a.max_steps_now.map_or(cfg.steps, |m| (t.step + m).min(cfg.steps));
-    let bar = ProgressBar::new(cfg.steps).with_style(
-        ProgressStyle::with_template("step {pos}/{len} [{bar:30}] {msg} {per_sec} ETA {eta}").expect("template"),
-    );
+    let bar = ProgressBar::new(cfg.steps)
+        .with_style(ProgressStyle::with_template("step {pos}/{len} [{bar:30}] {msg} {per_sec} ETA {eta}").expect("template"));
     bar.set_position(t.step);
     let started = std::time::Instant::now();
     while t.step < end {
         let t0 = std::time::Instant::now();
         let st = t.train_one()?;
         let dt = t0.elapsed().as_secs_f64();
-        t.append_log(&LogLine::Step { step: t.step, loss: st.loss, mpjpe_mm: st.mpjpe_m * 1e3, mpjve_mm: st.mpjve_m * 1e3, lr: cfg.lr_at(t.step - 1), grad_norm: st.grad_norm, step_s: dt })?;
+        t.append_log(&LogLine::Step {
+            step: t.step,
+            loss: st.loss,
+            mpjpe_mm: st.mpjpe_m * 1e3,
+            mpjve_mm: st.mpjve_m * 1e3,
+            lr: cfg.lr_at(t.step - 1),
+            grad_norm: st.grad_norm,
+            step_s: dt,
+        })?;
         bar.set_position(t.step);
         bar.set_message(format!("loss {:.4} mpjpe {:.0} mm", st.loss, st.mpjpe_m * 1e3));
         if t.step % cfg.val_every == 0 || t.step == cfg.steps {
-            let m = t.validate()?;
-            t.append_log(&LogLine::Val { step: t.step, val: m })?;
-            if m.mpjpe_abs_mm < t.best_val_mm {
-                t.best_val_mm = m.mpjpe_abs_mm;
+            let (m, probe) = t.validate()?;
+            t.append_log(&LogLine::Val { step: t.step, val: m, probe: Some(probe) })?;
+            let score = cfg.best_by.value(&m);
+            if score < t.best_val_mm {
+                t.best_val_mm = score;
                 t.save_best()?;
             }
-            bar.println(format!("step {}: validation MPJPE {:.1} mm (best {:.1}), PCK_abs {:.1} %", t.step, m.mpjpe_abs_mm, t.best_val_mm, m.pck_abs));
+            bar.println(format!(
+                "step {}: validation MPJPE abs {:.1} rel {:.1} PA {:.1} mm, shoulder/hip width {:.2}/{:.2}, PCK_abs {:.1} %; wrist probe {:.0} mm (others {:.0}); {:?} {:.1} (best {:.1})",
+                t.step, m.mpjpe_abs_mm, m.mpjpe_rel_mm, m.pa_mpjpe_mm, m.shoulder_ratio, m.hip_ratio, m.pck_abs, probe.wrist_mm, probe.others_mm, cfg.best_by, score, t.best_val_mm
+            ));
         }
         if t.step % cfg.checkpoint_every == 0 || t.step == end {
             t.save_checkpoint()?;
@@ -651,7 +706,13 @@ fn train(a: TrainArgs) -> Result<()> {
         }
     }
     bar.finish_and_clear();
-    println!("stopped at step {} of {} after {:.0} s; checkpoint {}", t.step, cfg.steps, started.elapsed().as_secs_f64(), a.out.join("last.ckpt.safetensors").display());
+    println!(
+        "stopped at step {} of {} after {:.0} s; checkpoint {}",
+        t.step,
+        cfg.steps,
+        started.elapsed().as_secs_f64(),
+        a.out.join("last.ckpt.safetensors").display()
+    );
     Ok(())
 }
 

@@ -79,7 +79,8 @@ fn draw(tracks: &Tracks2d, poses: &Poses3dFile, fi: usize, b: &Bounds, threshold
     for i in 0..4 {
         panel_frame(&mut c, x_of(i), GAP);
     }
-    let clip_to = |c: &mut Canvas, i: usize| c.clip = Some((x_of(i) as i64, GAP as i64, (x_of(i) + PANEL - 1) as i64, (GAP + PANEL - 1) as i64));
+    let clip_to =
+        |c: &mut Canvas, i: usize| c.clip = Some((x_of(i) as i64, GAP as i64, (x_of(i) + PANEL - 1) as i64, (GAP + PANEL - 1) as i64));
     // 2D input, the image scaled into the panel.
     let s = PANEL as f32 / tracks.image.width.max(tracks.image.height);
     clip_to(&mut c, 0);
@@ -93,17 +94,22 @@ fn draw(tracks: &Tracks2d, poses: &Poses3dFile, fi: usize, b: &Bounds, threshold
     for p in &poses.frames[fi].people {
         let colour = person_colour(p.id);
         let valid = vec![true; p.joints.len()];
-        let views: [(usize, Box<dyn Fn(&[f32; 3]) -> (f32, f32)>); 3] = [
+        type Projection<'a> = Box<dyn Fn(&[f32; 3]) -> (f32, f32) + 'a>;
+        let views: [(usize, Projection); 3] = [
             (1, Box::new(|q| (to_px(q[0], 0), to_px(q[1], 1)))),
             (2, Box::new(|q| (to_px(q[2], 2), to_px(q[1], 1)))),
             (3, Box::new(|q| (to_px(q[0], 0), PANEL as f32 - to_px(q[2], 2)))),
         ];
         for (i, view) in views.iter() {
             clip_to(&mut c, *i);
-            let pts: Vec<(f32, f32)> = p.joints.iter().map(|q| {
-                let (x, y) = view(q);
-                (x_of(*i) as f32 + x, GAP as f32 + y)
-            }).collect();
+            let pts: Vec<(f32, f32)> = p
+                .joints
+                .iter()
+                .map(|q| {
+                    let (x, y) = view(q);
+                    (x_of(*i) as f32 + x, GAP as f32 + y)
+                })
+                .collect();
             draw_skeleton(&mut c, &pts, &valid, colour);
         }
     }

@@ -79,7 +79,10 @@ fn bad_inputs_give_clear_errors_and_keep_existing_outputs() {
     let out_path = dir.join("poses.json");
     std::fs::write(&out_path, b"previous result").unwrap();
 
-    fails_with(&potr3d(&["lift", p(&dir.join("missing.json")), "--model", p(&model), "--out", p(&out_path)]), "missing.json: file: cannot read");
+    fails_with(
+        &potr3d(&["lift", p(&dir.join("missing.json")), "--model", p(&model), "--out", p(&out_path)]),
+        "missing.json: file: cannot read",
+    );
     let broken = dir.join("broken.json");
     std::fs::write(&broken, b"{\"format\": \"potr3d.tracks2d.v1\", \"image\": {").unwrap();
     fails_with(&potr3d(&["lift", p(&broken), "--model", p(&model), "--out", p(&out_path)]), "broken.json: line 1");
@@ -95,7 +98,10 @@ fn bad_inputs_give_clear_errors_and_keep_existing_outputs() {
     fails_with(&potr3d(&["describe", p(&truncated)]), "truncated.onnx");
     // The training bench refuses a chart it could not write before it times anything (the
     // data folder is never read: the check comes first).
-    fails_with(&potr3d(&["bench", "train", "--data", p(&dir.join("no-data")), "--plot", p(&dir.join("no-such-folder").join("step.png"))]), "--plot: the folder");
+    fails_with(
+        &potr3d(&["bench", "train", "--data", p(&dir.join("no-data")), "--plot", p(&dir.join("no-such-folder").join("step.png"))]),
+        "--plot: the folder",
+    );
     // Nothing above touched the existing output.
     assert_eq!(std::fs::read(&out_path).unwrap(), b"previous result");
     std::fs::remove_dir_all(&dir).ok();
@@ -159,8 +165,20 @@ fn coco_results_without_ids_are_tracked_and_lifted() {
 
     let (out, tracks_out) = (dir.join("poses.json"), dir.join("tracks.json"));
     let text = ok(&potr3d(&[
-        "lift", p(&coco), "--model", p(&model), "--image-size", "1280x720", "--focal", "1000",
-        "--out", p(&out), "--tracks-out", p(&tracks_out), "--render", p(&dir.join("poses.gif")),
+        "lift",
+        p(&coco),
+        "--model",
+        p(&model),
+        "--image-size",
+        "1280x720",
+        "--focal",
+        "1000",
+        "--out",
+        p(&out),
+        "--tracks-out",
+        p(&tracks_out),
+        "--render",
+        p(&dir.join("poses.gif")),
     ]));
     assert!(text.contains("skipped 1 of other categories and 1 all-zero"), "{text}");
     let poses = Poses3dFile::read(&out).unwrap();
@@ -232,7 +250,9 @@ fn the_shipped_model_shows_no_seam_jump_between_clips() {
     let steps = frame_steps(&Poses3dFile::read(&out).unwrap());
     // Seam frames: those that two clips cover (T_max 27, the default overlap of 9).
     let windows = potr3d_core::clip::plan_clips(150, 27, 9);
-    let seam = |t: usize| windows.iter().filter(|w| (w.start..w.start + w.len).contains(&t) || (w.start..w.start + w.len).contains(&(t - 1))).count() > 1;
+    let seam = |t: usize| {
+        windows.iter().filter(|w| (w.start..w.start + w.len).contains(&t) || (w.start..w.start + w.len).contains(&(t - 1))).count() > 1
+    };
     let seam_max = (1..steps.len()).filter(|&t| seam(t)).map(|t| steps[t]).fold(0.0, f32::max);
     let inner_max = (1..steps.len()).filter(|&t| !seam(t)).map(|t| steps[t]).fold(0.0, f32::max);
     eprintln!("largest frame-to-frame joint step: {:.1} mm across seams, {:.1} mm inside clips", seam_max * 1e3, inner_max * 1e3);

@@ -27,6 +27,8 @@ fn configs() -> Vec<Config> {
         Config { name: "tiny".into(), dim: 16, heads: 2, layers: 1, t_max: 9, n_max: 3, mlp_ratio: 2.0, ..Config::default() },
         Config::default(),
         Config { name: "single".into(), dim: 32, heads: 4, layers: 2, t_max: 16, n_max: 1, ..Config::default() },
+        // The screen-coordinate input of the models made before person_norm.
+        Config { name: "screen".into(), dim: 16, heads: 2, layers: 1, t_max: 9, n_max: 2, person_norm: false, ..Config::default() },
     ]
 }
 
@@ -194,7 +196,9 @@ fn negative_control_attention_on_the_wrong_axis_is_caught() {
 #[test]
 fn negative_control_the_checker_refuses_a_broken_model() {
     let dir = scratch("checker");
-    let lifter = Lifter::random(&Config { name: "tiny".into(), dim: 16, heads: 2, layers: 1, t_max: 9, ..Config::default() }, 7, &Device::Cpu).unwrap();
+    let lifter =
+        Lifter::random(&Config { name: "tiny".into(), dim: 16, heads: 2, layers: 1, t_max: 9, ..Config::default() }, 7, &Device::Cpu)
+            .unwrap();
     let good = export(&lifter, &dir, "good.onnx", Sabotage::default());
     onnx_check(&[&good]).expect("the good model passes");
     // Drop one initializer: a node now reads an undefined value.

@@ -94,7 +94,8 @@ fn sigkill_at_random_moments_never_loses_the_last_checkpoint() {
 
         // The checkpoint in place is whole: it loads, with a step that never goes backwards.
         assert!(ckpt.exists(), "round {round}: no checkpoint after the kill");
-        let t = Trainer::open(config(), motions.clone(), &run, true).unwrap_or_else(|e| panic!("round {round}: the checkpoint does not load: {e}"));
+        let t = Trainer::open(config(), motions.clone(), &run, true)
+            .unwrap_or_else(|e| panic!("round {round}: the checkpoint does not load: {e}"));
         assert!(t.step >= last_step, "round {round}: step went back from {last_step} to {}", t.step);
         assert!(t.step > 0 && t.step < STEPS, "round {round}: step {}", t.step);
         eprintln!("round {round}: killed at checkpoint step {} (previous {last_step})", t.step);
@@ -115,7 +116,10 @@ fn sigkill_at_random_moments_never_loses_the_last_checkpoint() {
     let names: Vec<String> = std::fs::read_dir(&run).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     eprintln!("run folder after {:.1} s: {names:?}", started.elapsed().as_secs_f64());
     for n in names.iter().filter(|n| !n.starts_with('.')) {
-        assert!(["last.ckpt.safetensors", "best.safetensors", "train.json", "log.jsonl", "loss.png"].contains(&n.as_str()), "unexpected {n}");
+        assert!(
+            ["last.ckpt.safetensors", "best.safetensors", "train.json", "log.jsonl", "loss.png"].contains(&n.as_str()),
+            "unexpected {n}"
+        );
     }
     let _: TrainConfig = serde_json::from_slice(&std::fs::read(run.join("train.json")).unwrap()).unwrap();
     std::fs::remove_dir_all(&base).ok();

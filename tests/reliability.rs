@@ -84,7 +84,8 @@ fn lift_refuses(case: &str, file_name: &str, input: &[u8], extra: &[&str], code:
         assert!(err.contains(file_name) || err.contains("--"), "the error does not name {file_name}: {err}");
     }
     assert_eq!(std::fs::read(&out).unwrap(), b"previous result", "{case}: the existing output was touched");
-    let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+    let leftovers: Vec<_> =
+        std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
     assert!(leftovers.is_empty(), "{case}: temporary files left: {leftovers:?}");
     std::fs::remove_dir_all(&dir).ok();
     err
@@ -208,11 +209,13 @@ fn lift_more_persons_than_n_max() {
 fn lift_too_many_persons_in_a_frame_is_refused_before_allocation() {
     let mut v = tracks_value();
     let person = v["frames"][0]["people"][0].clone();
-    let crowd: Vec<serde_json::Value> = (0..600).map(|i| {
-        let mut p = person.clone();
-        p["id"] = serde_json::json!(i);
-        p
-    }).collect();
+    let crowd: Vec<serde_json::Value> = (0..600)
+        .map(|i| {
+            let mut p = person.clone();
+            p["id"] = serde_json::json!(i);
+            p
+        })
+        .collect();
     v["frames"][0]["people"] = serde_json::Value::Array(crowd);
     lift_refuses_json("crowd600", &v, "frames[0] (frame 0): 600 persons, more than the 512 this tool accepts in one frame");
 }
@@ -255,7 +258,14 @@ fn lift_missing_input() {
 
 #[test]
 fn lift_bad_focal_flag() {
-    lift_refuses("focal", "ok.json", valid_tracks().as_bytes(), &["--focal=-5"], 1, "--focal must be a positive number of pixels, found -5");
+    lift_refuses(
+        "focal",
+        "ok.json",
+        valid_tracks().as_bytes(),
+        &["--focal=-5"],
+        1,
+        "--focal must be a positive number of pixels, found -5",
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -282,7 +292,14 @@ fn coco_control_lifts() {
 
 #[test]
 fn coco_without_image_size() {
-    lift_refuses("coco-size", "dets.json", &coco_sample(), &[], 1, "dets.json: COCO results carry no image size: give --image-size WIDTHxHEIGHT");
+    lift_refuses(
+        "coco-size",
+        "dets.json",
+        &coco_sample(),
+        &[],
+        1,
+        "dets.json: COCO results carry no image size: give --image-size WIDTHxHEIGHT",
+    );
 }
 
 #[test]
@@ -297,7 +314,14 @@ fn coco_no_person_detections() {
     for d in v.as_array_mut().unwrap() {
         d["category_id"] = serde_json::json!(2);
     }
-    lift_refuses("coco-nobody", "cats.json", &serde_json::to_vec(&v).unwrap(), &["--image-size", "1280x720"], 1, "cats.json: no person detections in the file");
+    lift_refuses(
+        "coco-nobody",
+        "cats.json",
+        &serde_json::to_vec(&v).unwrap(),
+        &["--image-size", "1280x720"],
+        1,
+        "cats.json: no person detections in the file",
+    );
 }
 
 #[test]
@@ -306,21 +330,42 @@ fn coco_frame_span_overflow() {
     let a = v.as_array_mut().unwrap();
     a[0]["image_id"] = serde_json::json!(0);
     a[1]["image_id"] = serde_json::json!(u64::MAX);
-    lift_refuses("coco-span", "span.json", &serde_json::to_vec(&v).unwrap(), &["--image-size", "1280x720"], 1, "span.json: image_id: frames 0 to 18446744073709551615 span more than");
+    lift_refuses(
+        "coco-span",
+        "span.json",
+        &serde_json::to_vec(&v).unwrap(),
+        &["--image-size", "1280x720"],
+        1,
+        "span.json: image_id: frames 0 to 18446744073709551615 span more than",
+    );
 }
 
 #[test]
 fn coco_score_outside_range() {
     let mut v: serde_json::Value = serde_json::from_slice(&coco_sample()).unwrap();
     v[3]["keypoints"][5] = serde_json::json!(-2.0);
-    lift_refuses("coco-score", "score.json", &serde_json::to_vec(&v).unwrap(), &["--image-size", "1280x720"], 1, "score.json: [3] keypoint 1: score must be in [0, 1], found -2");
+    lift_refuses(
+        "coco-score",
+        "score.json",
+        &serde_json::to_vec(&v).unwrap(),
+        &["--image-size", "1280x720"],
+        1,
+        "score.json: [3] keypoint 1: score must be in [0, 1], found -2",
+    );
 }
 
 #[test]
 fn coco_wrong_keypoint_count() {
     let mut v: serde_json::Value = serde_json::from_slice(&coco_sample()).unwrap();
     v[2]["keypoints"].as_array_mut().unwrap().truncate(45);
-    lift_refuses("coco-count", "count.json", &serde_json::to_vec(&v).unwrap(), &["--image-size", "1280x720"], 1, "count.json: [2]: keypoints has 45 numbers; COCO-17 needs 51");
+    lift_refuses(
+        "coco-count",
+        "count.json",
+        &serde_json::to_vec(&v).unwrap(),
+        &["--image-size", "1280x720"],
+        1,
+        "count.json: [2]: keypoints has 45 numbers; COCO-17 needs 51",
+    );
 }
 
 #[test]
@@ -503,7 +548,16 @@ fn model_axis_beyond_the_tensor_rank_is_an_error_not_a_panic() {
     let (mut tried, mut refused) = (0, 0);
     for op in ["ReduceSum", "ReduceMax", "Softmax", "Concat", "LayerNormalization", "Transpose"] {
         let mut m = decode();
-        let Some(node) = m.graph.as_mut().unwrap().node.iter_mut().find(|n| n.op_type == op && n.attribute.iter().any(|a| matches!(a.name.as_str(), "axis" | "axes" | "perm"))) else { continue };
+        let Some(node) = m
+            .graph
+            .as_mut()
+            .unwrap()
+            .node
+            .iter_mut()
+            .find(|n| n.op_type == op && n.attribute.iter().any(|a| matches!(a.name.as_str(), "axis" | "axes" | "perm")))
+        else {
+            continue;
+        };
         for a in node.attribute.iter_mut().filter(|a| matches!(a.name.as_str(), "axis" | "axes" | "perm")) {
             if a.ints.is_empty() {
                 a.i = 7;
@@ -520,11 +574,25 @@ fn model_axis_beyond_the_tensor_rank_is_an_error_not_a_panic() {
             }
             Ok(model) => {
                 // tract accepted the axis: running it must still not panic.
-                let clip = potr3d_core::clip::DenseClip { t: 2, n: 1, k: 15, ids: vec![1], keypoints: vec![100.0; 2 * 15 * 2], confidence: vec![0.9; 2 * 15] };
+                let clip = potr3d_core::clip::DenseClip {
+                    t: 2,
+                    n: 1,
+                    k: 15,
+                    ids: vec![1],
+                    keypoints: vec![100.0; 2 * 15 * 2],
+                    confidence: vec![0.9; 2 * 15],
+                };
                 let camera = potr3d_core::Intrinsics { fx: 1000.0, fy: 1000.0, cx: 320.0, cy: 240.0 };
-                let batch = potr3d_core::batch::InputBatch::from_clip(&clip, &camera, potr3d_core::ImageSize { width: 640.0, height: 480.0 });
+                let batch =
+                    potr3d_core::batch::InputBatch::from_clip(&clip, &camera, potr3d_core::ImageSize { width: 640.0, height: 480.0 });
                 let r = model.run(&batch);
-                eprintln!("[api] {op}: loaded; run gives {}", match &r { Ok(_) => "values".to_string(), Err(e) => e.to_string() });
+                eprintln!(
+                    "[api] {op}: loaded; run gives {}",
+                    match &r {
+                        Ok(_) => "values".to_string(),
+                        Err(e) => e.to_string(),
+                    }
+                );
             }
         }
         tried += 1;
@@ -542,7 +610,11 @@ fn model_errors_at_the_cli() {
     let cut = dir.join("cut.onnx");
     let bytes = model_bytes();
     std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
-    fails(&potr3d(&["lift", s(&input), "--model", s(&cut), "--out", s(&out)]), 1, "cut.onnx: not a valid ONNX file (truncated or corrupted?)");
+    fails(
+        &potr3d(&["lift", s(&input), "--model", s(&cut), "--out", s(&out)]),
+        1,
+        "cut.onnx: not a valid ONNX file (truncated or corrupted?)",
+    );
     fails(&potr3d(&["describe", s(&cut)]), 1, "cut.onnx: not a valid ONNX file");
     fails(&potr3d(&["lift", s(&input), "--model", s(&dir.join("none.onnx")), "--out", s(&out)]), 1, "none.onnx: model not found");
     let mut m = decode();

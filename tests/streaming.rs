@@ -44,7 +44,9 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
                 .iter()
                 .enumerate()
                 .map(|(slot, &id)| {
-                    let total: f32 = (0..clip.t).map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>()).sum();
+                    let total: f32 = (0..clip.t)
+                        .map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>())
+                        .sum();
                     (total, id)
                 })
                 .collect();
@@ -280,7 +282,12 @@ fn a_different_overlap_gives_different_output() {
     let reference = reference_lift(m, &t, &opts(Some(3), TooManyPersons::Refuse)).unwrap();
     let other = streamed(m, &t, &opts(Some(2), TooManyPersons::Refuse)).unwrap();
     let diff = |a: &Frame3d, b: &Frame3d| {
-        a.people.iter().zip(&b.people).flat_map(|(p, q)| p.joints.iter().flatten().zip(q.joints.iter().flatten())).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max)
+        a.people
+            .iter()
+            .zip(&b.people)
+            .flat_map(|(p, q)| p.joints.iter().flatten().zip(q.joints.iter().flatten()))
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max)
     };
     let diffs: Vec<f32> = reference.iter().zip(&other).map(|(a, b)| diff(a, b)).collect();
     eprintln!("largest joint difference per frame, overlap 3 vs 2 (m): {diffs:?}");
@@ -321,7 +328,12 @@ fn s(p: &Path) -> &str {
 }
 
 fn leftovers(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name().to_string_lossy().to_string()).filter(|n| n.contains(".tmp-")).collect()
+    std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.contains(".tmp-"))
+        .collect()
 }
 
 #[test]
@@ -365,7 +377,10 @@ fn the_cli_streams_the_same_file_the_whole_file_path_writes() {
         }
         let text = ok(&potr3d(&args));
         assert_eq!(text.contains("note: the input has no camera"), focal.is_none(), "{text}");
-        assert_eq!(std::fs::read(&out).unwrap(), serde_json::to_vec(&m.lift(&t, &LiftOptions::default(), &mut |_, _| {}).unwrap()).unwrap());
+        assert_eq!(
+            std::fs::read(&out).unwrap(),
+            serde_json::to_vec(&m.lift(&t, &LiftOptions::default(), &mut |_, _| {}).unwrap()).unwrap()
+        );
     }
     // Header fields after "frames" (legal JSON): read whole instead, the same result.
     let v = serde_json::to_value(&file).unwrap();

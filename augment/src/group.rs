@@ -48,10 +48,24 @@ pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[Str
         return None;
     }
     let ankles: Vec<V3> = placed.iter().flat_map(|p| p.iter().flat_map(|f| [f[3], f[6]])).collect();
-    let plane = fit_plane(&ankles).unwrap_or(Plane { centroid: [x0, camera_height, depth], b1: [1.0, 0.0, 0.0], b2: [0.0, 0.0, 1.0], n: [0.0, -1.0, 0.0] });
+    let plane = fit_plane(&ankles).unwrap_or(Plane {
+        centroid: [x0, camera_height, depth],
+        b1: [1.0, 0.0, 0.0],
+        b2: [0.0, 0.0, 1.0],
+        n: [0.0, -1.0, 0.0],
+    });
     let people = names
         .iter()
-        .map(|n| PersonRecord { source: n.clone(), start_frame: 0, flipped: false, size: 1.0, azimuth: 0.0, theta: 0.0, alpha: 0.0, beta: 0.0 })
+        .map(|n| PersonRecord {
+            source: n.clone(),
+            start_frame: 0,
+            flipped: false,
+            size: 1.0,
+            azimuth: 0.0,
+            theta: 0.0,
+            alpha: 0.0,
+            beta: 0.0,
+        })
         .collect();
     Some(Scene { image, intrinsics: cam, persons: placed, people, camera_height, gamma: 0.0, phi, plane })
 }

@@ -173,7 +173,9 @@ impl AugmentConfig {
         if self.persons_min == 0 || self.persons_min > self.persons_max || self.persons_max > 64 {
             return bad(format!("persons must satisfy 1 <= min <= max <= 64, found {}..={}", self.persons_min, self.persons_max));
         }
-        if self.image_sizes.is_empty() || self.image_sizes.iter().any(|s| !(s[0] >= 16.0 && s[1] >= 16.0 && s[0] <= 100_000.0 && s[1] <= 100_000.0)) {
+        if self.image_sizes.is_empty()
+            || self.image_sizes.iter().any(|s| !(s[0] >= 16.0 && s[1] >= 16.0 && s[0] <= 100_000.0 && s[1] <= 100_000.0))
+        {
             return bad("image_sizes must list sizes of at least 16 x 16 pixels".into());
         }
         for (name, r, min) in [
@@ -409,10 +411,12 @@ pub mod export {
                         people: (0..c.persons)
                             .map(|n| Person2d {
                                 id: n as i64 + 1,
-                                keypoints: (0..K).map(|k| {
-                                    let kp = c.keypoint(t, n, k);
-                                    [kp[0], kp[1], c.confidence[c.index_of(t, n, k)]]
-                                }).collect(),
+                                keypoints: (0..K)
+                                    .map(|k| {
+                                        let kp = c.keypoint(t, n, k);
+                                        [kp[0], kp[1], c.confidence[c.index_of(t, n, k)]]
+                                    })
+                                    .collect(),
                             })
                             .collect(),
                     })

@@ -10,10 +10,8 @@ use potr3d_core::rng::Rng;
 /// self-occlusion. `joints[p][k]` in camera space; all depths positive.
 pub fn classify(joints: &[[[f32; 3]; K]], fx: f32, fy: f32, cx: f32, cy: f32, radius: f32) -> Vec<[Visibility; K]> {
     let n = joints.len();
-    let proj: Vec<[([f32; 2], f32, f32); K]> = joints
-        .iter()
-        .map(|p| p.map(|q| ([fx * q[0] / q[2] + cx, fy * q[1] / q[2] + cy], fx * radius / q[2], q[2])))
-        .collect();
+    let proj: Vec<[([f32; 2], f32, f32); K]> =
+        joints.iter().map(|p| p.map(|q| ([fx * q[0] / q[2] + cx, fy * q[1] / q[2] + cy], fx * radius / q[2], q[2]))).collect();
     let mut vis = vec![[Visibility::Visible; K]; n];
     for a in 0..n {
         for i in 0..K {
@@ -52,7 +50,11 @@ pub fn observe(cfg: &AugmentConfig, scene: Scene, index: u64, rng: &mut Rng) -> 
     let mut perturbed = vec![false; t * n * K];
     for ti in 0..t {
         let frame: Vec<[[f32; 3]; K]> = scene.persons.iter().map(|p| p[ti]).collect();
-        let vis = if cfg.switches.occlusion { classify(&frame, cam.fx, cam.fy, cam.cx, cam.cy, cfg.sphere_radius) } else { vec![[Visibility::Visible; K]; persons] };
+        let vis = if cfg.switches.occlusion {
+            classify(&frame, cam.fx, cam.fy, cam.cx, cam.cy, cfg.sphere_radius)
+        } else {
+            vec![[Visibility::Visible; K]; persons]
+        };
         for (pi, pose) in frame.iter().enumerate() {
             for (k, q) in pose.iter().enumerate() {
                 let idx = (ti * n + pi) * K + k;

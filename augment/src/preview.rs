@@ -36,7 +36,9 @@ fn draw_view(c: &mut Canvas, clip: &Clip, x0: f32, y0: f32) {
     let s = PANEL / clip.image.width.max(clip.image.height);
     let (w, h) = (clip.image.width * s, clip.image.height * s);
     c.fill_rect(x0, y0, x0 + w, y0 + h, [255, 255, 255]);
-    for (a, b) in [(x0, y0), (x0 + w, y0), (x0 + w, y0 + h), (x0, y0 + h)].windows(2).map(|p| (p[0], p[1])).chain([((x0, y0 + h), (x0, y0))]) {
+    for (a, b) in
+        [(x0, y0), (x0 + w, y0), (x0 + w, y0 + h), (x0, y0 + h)].windows(2).map(|p| (p[0], p[1])).chain([((x0, y0 + h), (x0, y0))])
+    {
         c.line(a.0, a.1, b.0, b.1, 1.0, DARK);
     }
     let tm = clip.t / 2;

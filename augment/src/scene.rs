@@ -133,7 +133,16 @@ impl Scene {
                 }
             }
             persons.push(frames);
-            people.push(PersonRecord { source: seq.name.clone(), start_frame: start, flipped, size, azimuth, theta: 0.0, alpha: 0.0, beta: 0.0 });
+            people.push(PersonRecord {
+                source: seq.name.clone(),
+                start_frame: start,
+                flipped,
+                size,
+                azimuth,
+                theta: 0.0,
+                alpha: 0.0,
+                beta: 0.0,
+            });
         }
 
         // The ground plane fitted to every ankle of every person and frame.

@@ -92,7 +92,9 @@ fn the_pt_interval_is_exact() {
     for dir in [[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.6, 0.0, 0.8], [0.0, 1.0, 0.0]] {
         let (lo, hi) = feasible_interval(&person, dir, &cam, image, [0.5, 30.0]).unwrap();
         assert!(lo <= 0.0 && 0.0 <= hi);
-        let moved = |a: f32| -> Vec<[[f32; 3]; K]> { person.iter().map(|f| f.map(|q| [q[0] + a * dir[0], q[1] + a * dir[1], q[2] + a * dir[2]])).collect() };
+        let moved = |a: f32| -> Vec<[[f32; 3]; K]> {
+            person.iter().map(|f| f.map(|q| [q[0] + a * dir[0], q[1] + a * dir[1], q[2] + a * dir[2]])).collect()
+        };
         for a in [lo, hi] {
             if a.is_finite() {
                 let eps = 1e-3 * a.abs().max(1.0);
@@ -158,7 +160,7 @@ fn empty_slots_are_masked_and_switches_turn_things_off() {
     assert!(saw_partial);
     // With everything on, occlusion happens somewhere.
     let on = generator(AugmentConfig { persons_min: 3, ..AugmentConfig::default() }, 3).clips(0, 30, 2).unwrap();
-    assert!(on.iter().any(|c| c.visibility.iter().any(|&v| v == Visibility::OccludedByOther)));
+    assert!(on.iter().any(|c| c.visibility.contains(&Visibility::OccludedByOther)));
     // And some occluded joints were dropped (confidence 0, so masked).
     assert!(on.iter().any(|c| (0..c.visibility.len()).any(|i| c.visibility[i] == Visibility::OccludedByOther && c.confidence[i] == 0.0)));
 }
@@ -171,7 +173,7 @@ fn the_preview_draws_every_clip() {
     // Each person's colour appears on the picture.
     for n in 0..clips[0].persons {
         let colour = potr3d_core::canvas::person_colour(n as i64 + 1);
-        assert!(canvas.pixels.iter().any(|&p| p == colour), "person {n} not drawn");
+        assert!(canvas.pixels.contains(&colour), "person {n} not drawn");
     }
     if let Ok(path) = std::env::var("POTR3D_PREVIEW_OUT") {
         std::fs::write(path, canvas.to_png()).unwrap();

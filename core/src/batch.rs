@@ -59,11 +59,15 @@ impl InputBatch {
             let w = rng.range(480.0, 1920.0) as f32;
             let h = (w as f64 * rng.range(0.5, 1.0)) as f32;
             let f = rng.range(0.6, 1.4) as f32 * w;
-            intrinsics.extend([f, f * rng.range(0.95, 1.05) as f32, w / 2.0 + rng.range(-20.0, 20.0) as f32, h / 2.0 + rng.range(-20.0, 20.0) as f32]);
+            intrinsics.extend([
+                f,
+                f * rng.range(0.95, 1.05) as f32,
+                w / 2.0 + rng.range(-20.0, 20.0) as f32,
+                h / 2.0 + rng.range(-20.0, 20.0) as f32,
+            ]);
             image_size.extend([w, h]);
-            let centres: Vec<(f32, f32, f32)> = (0..n)
-                .map(|_| (rng.range(0.2, 0.8) as f32 * w, rng.range(0.2, 0.8) as f32 * h, rng.range(0.1, 0.4) as f32 * h))
-                .collect();
+            let centres: Vec<(f32, f32, f32)> =
+                (0..n).map(|_| (rng.range(0.2, 0.8) as f32 * w, rng.range(0.2, 0.8) as f32 * h, rng.range(0.1, 0.4) as f32 * h)).collect();
             let always_empty = n > 1 && bi % 2 == 1; // the last slot of odd items holds no one
             for _ in 0..t {
                 for (ni, &(cx, cy, sz)) in centres.iter().enumerate() {

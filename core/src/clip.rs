@@ -172,7 +172,14 @@ impl DenseClip {
     }
 
     /// [`DenseClip::pack`] of the persons for whom `keep(id)` holds.
-    pub fn pack_only(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, k: usize, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Self {
+    pub fn pack_only(
+        frames: &[TrackedFrame],
+        timeline: &Timeline,
+        window: ClipWindow,
+        k: usize,
+        threshold: f32,
+        keep: &dyn Fn(i64) -> bool,
+    ) -> Self {
         Self::pack_slots(&window_slots(frames, timeline, window), k, threshold, keep)
     }
 
@@ -199,7 +206,13 @@ impl DenseClip {
 
     /// The ids [`DenseClip::pack_only`] gives slots to, in slot order, without packing: callers
     /// check the clip's size with it before anything is allocated.
-    pub fn slot_ids(frames: &[TrackedFrame], timeline: &Timeline, window: ClipWindow, threshold: f32, keep: &dyn Fn(i64) -> bool) -> Vec<i64> {
+    pub fn slot_ids(
+        frames: &[TrackedFrame],
+        timeline: &Timeline,
+        window: ClipWindow,
+        threshold: f32,
+        keep: &dyn Fn(i64) -> bool,
+    ) -> Vec<i64> {
         Self::slot_ids_of(&window_slots(frames, timeline, window), threshold, keep)
     }
 
@@ -276,7 +289,10 @@ mod tests {
                     assert!(w.start + w.len <= seen);
                     for &(below, issued_then) in &finals {
                         if i >= issued_then {
-                            assert!(w.start >= below, "t_max {t_max} overlap {overlap} total {total}: {w:?} after slots below {below} were final");
+                            assert!(
+                                w.start >= below,
+                                "t_max {t_max} overlap {overlap} total {total}: {w:?} after slots below {below} were final"
+                            );
                         }
                     }
                 }
@@ -325,15 +341,18 @@ mod tests {
     fn pack_places_people_by_id_and_skips_invisible_ones() {
         let kp = |s| vec![Keypoint2 { x: 1.0, y: 2.0, score: s }; 3];
         let frames = vec![
-            TrackedFrame { frame: 5, people: vec![TrackedPerson { id: 9, keypoints: kp(0.9) }, TrackedPerson { id: 2, keypoints: kp(0.1) }] },
+            TrackedFrame {
+                frame: 5,
+                people: vec![TrackedPerson { id: 9, keypoints: kp(0.9) }, TrackedPerson { id: 2, keypoints: kp(0.1) }],
+            },
             TrackedFrame { frame: 7, people: vec![TrackedPerson { id: 4, keypoints: kp(0.8) }] },
         ];
         let tl = Timeline::new(&frames).unwrap();
         assert_eq!(tl.slots, vec![Some(0), None, Some(1)]);
         let c = DenseClip::pack(&frames, &tl, ClipWindow { start: 0, len: 3 }, 3, 0.3);
         assert_eq!(c.ids, vec![4, 9]); // id 2 never has a valid keypoint
-        assert_eq!(c.confidence[(0 * 2 + 1) * 3], 0.9); // frame 0, slot of id 9
-        assert_eq!(c.confidence[(0 * 2 + 0) * 3], 0.0); // id 4 absent in frame 0
-        assert_eq!(c.confidence[(2 * 2 + 0) * 3], 0.8);
+        assert_eq!(c.confidence[3], 0.9); // frame 0, slot of id 9
+        assert_eq!(c.confidence[0], 0.0); // id 4 absent in frame 0 (frame 0, slot 0)
+        assert_eq!(c.confidence[(2 * 2) * 3], 0.8);
     }
 }

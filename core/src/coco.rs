@@ -55,7 +55,15 @@ fn frame_of(v: &Value) -> Option<Result<u64, String>> {
     Some(match id {
         Value::Number(n) => n.as_u64().ok_or_else(|| format!("image_id must be a non-negative integer, found {n}")),
         Value::String(s) => {
-            let digits: String = s.chars().rev().skip_while(|c| !c.is_ascii_digit()).take_while(|c| c.is_ascii_digit()).collect::<String>().chars().rev().collect();
+            let digits: String = s
+                .chars()
+                .rev()
+                .skip_while(|c| !c.is_ascii_digit())
+                .take_while(|c| c.is_ascii_digit())
+                .collect::<String>()
+                .chars()
+                .rev()
+                .collect();
             digits.parse::<u64>().map_err(|_| format!("image_id \"{s}\" holds no frame number"))
         }
         other => Err(format!("image_id must be a number or a string, found {other}")),
@@ -74,14 +82,18 @@ pub fn read_coco(path: &Path) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatErr
 }
 
 pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text"))?;
+    let text =
+        std::str::from_utf8(bytes).map_err(|e| err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text"))?;
     if text.trim().is_empty() {
         return Err(err(name, "file", "the file is empty"));
     }
-    let root: Value = serde_json::from_str(text).map_err(|e| err(name, format!("line {} column {}", e.line(), e.column()), format!("not JSON: {e}")))?;
+    let root: Value =
+        serde_json::from_str(text).map_err(|e| err(name, format!("line {} column {}", e.line(), e.column()), format!("not JSON: {e}")))?;
     let list = match &root {
         Value::Array(a) => a,
-        Value::Object(o) if o.contains_key("annotations") => o["annotations"].as_array().ok_or_else(|| err(name, "annotations", "must be a list"))?,
+        Value::Object(o) if o.contains_key("annotations") => {
+            o["annotations"].as_array().ok_or_else(|| err(name, "annotations", "must be a list"))?
+        }
         _ => return Err(err(name, "file", "expected a JSON list of COCO keypoint detections")),
     };
     let mut skipped = CocoSkipped::default();
@@ -98,13 +110,16 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
             }
         }
         let frame = frame_of(v).ok_or_else(|| err(name, &place, "no image_id or frame field"))?.map_err(|m| err(name, &place, m))?;
-        let kps = v.get("keypoints").and_then(|k| k.as_array()).ok_or_else(|| err(name, &place, "keypoints must be a list of 51 numbers"))?;
+        let kps =
+            v.get("keypoints").and_then(|k| k.as_array()).ok_or_else(|| err(name, &place, "keypoints must be a list of 51 numbers"))?;
         if kps.len() != 51 {
             return Err(err(name, &place, format!("keypoints has {} numbers; COCO-17 needs 51 (x, y, score for each)", kps.len())));
         }
         let mut keypoints = [Keypoint2 { x: 0.0, y: 0.0, score: 0.0 }; 17];
         for (j, k) in keypoints.iter_mut().enumerate() {
-            let get = |o: usize| number(&kps[3 * j + o]).ok_or_else(|| err(name, format!("{place} keypoints[{}]", 3 * j + o), "must be a number"));
+            let get = |o: usize| {
+                number(&kps[3 * j + o]).ok_or_else(|| err(name, format!("{place} keypoints[{}]", 3 * j + o), "must be a number"))
+            };
             let (x, y, s) = (get(0)?, get(1)?, get(2)?);
             if !x.is_finite() || !y.is_finite() {
                 return Err(err(name, format!("{place} keypoint {j}"), format!("coordinates must be finite, found ({x}, {y})")));
@@ -143,13 +158,19 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
                 e.as_array()
                     .ok_or_else(|| err(name, &place, "embedding must be a list of numbers"))?
                     .iter()
-                    .map(|x| number(x).filter(|v| v.is_finite()).ok_or_else(|| err(name, &place, "embedding values must be finite numbers")))
+                    .map(|x| {
+                        number(x).filter(|v| v.is_finite()).ok_or_else(|| err(name, &place, "embedding values must be finite numbers"))
+                    })
                     .collect::<Result<Vec<f32>, _>>()?,
             ),
         };
         let in_frame = by_frame.entry(frame).or_default();
         if in_frame.len() >= MAX_PERSONS_PER_FRAME {
-            return Err(err(name, &place, format!("frame {frame} has more than the {MAX_PERSONS_PER_FRAME} person detections this tool accepts in one image")));
+            return Err(err(
+                name,
+                &place,
+                format!("frame {frame} has more than the {MAX_PERSONS_PER_FRAME} person detections this tool accepts in one image"),
+            ));
         }
         in_frame.push(CocoDetection { keypoints, score, bbox, track_id, embedding });
     }

@@ -93,15 +93,13 @@ impl Tracks2d {
     }
 
     pub fn from_bytes(bytes: &[u8], name: &str, threshold: f32) -> Result<Self, FormatError> {
-        let text = std::str::from_utf8(bytes).map_err(|e| {
-            err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text")
-        })?;
+        let text =
+            std::str::from_utf8(bytes).map_err(|e| err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text"))?;
         if text.trim().is_empty() {
             return Err(err(name, "file", "the file is empty"));
         }
-        let file: Tracks2dFile = serde_json::from_str(text).map_err(|e| {
-            err(name, format!("line {} column {}", e.line(), e.column()), format!("not a {TRACKS2D_FORMAT} file: {e}"))
-        })?;
+        let file: Tracks2dFile = serde_json::from_str(text)
+            .map_err(|e| err(name, format!("line {} column {}", e.line(), e.column()), format!("not a {TRACKS2D_FORMAT} file: {e}")))?;
         Self::validate(file, name, threshold)
     }
 
@@ -150,7 +148,11 @@ impl Tracks2d {
                 .iter()
                 .map(|f| Frame2d {
                     frame: f.frame,
-                    people: f.people.iter().map(|p| Person2d { id: p.id, keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() }).collect(),
+                    people: f
+                        .people
+                        .iter()
+                        .map(|p| Person2d { id: p.id, keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() })
+                        .collect(),
                 })
                 .collect(),
         }
@@ -168,18 +170,26 @@ pub struct Tracks2dHeader {
 }
 
 /// The header checks of [`Tracks2d::validate`], in its order.
-fn check_header(format: &str, image: ImageSize, camera: Option<Intrinsics>, fps: Option<f32>, name: &str) -> Result<Tracks2dHeader, FormatError> {
+fn check_header(
+    format: &str,
+    image: ImageSize,
+    camera: Option<Intrinsics>,
+    fps: Option<f32>,
+    name: &str,
+) -> Result<Tracks2dHeader, FormatError> {
     if format != TRACKS2D_FORMAT {
         return Err(err(name, "format", format!("expected \"{TRACKS2D_FORMAT}\", found \"{format}\"")));
     }
     for (what, v) in [("image.width", image.width), ("image.height", image.height)] {
-        if !(v.is_finite() && v >= 1.0 && v <= 100_000.0) {
+        if !(v.is_finite() && (1.0..=100_000.0).contains(&v)) {
             return Err(err(name, what, format!("must be a size in pixels between 1 and 100000, found {v}")));
         }
     }
     let (camera, camera_defaulted) = match camera {
         Some(c) => {
-            for (what, v, positive) in [("camera.fx", c.fx, true), ("camera.fy", c.fy, true), ("camera.cx", c.cx, false), ("camera.cy", c.cy, false)] {
+            for (what, v, positive) in
+                [("camera.fx", c.fx, true), ("camera.fy", c.fy, true), ("camera.cx", c.cx, false), ("camera.cy", c.cy, false)]
+            {
                 if !v.is_finite() || (positive && v <= 0.0) {
                     return Err(err(name, what, format!("must be a finite{} number, found {v}", if positive { " positive" } else { "" })));
                 }
@@ -227,12 +237,20 @@ impl FrameChecker {
                 return Err(err(name, format!("frames[{fi}]"), format!("frame {} appears twice", f.frame)));
             }
             if f.frame < p {
-                return Err(err(name, format!("frames[{fi}]"), format!("frame {} comes after frame {p}: frames must be in increasing order", f.frame)));
+                return Err(err(
+                    name,
+                    format!("frames[{fi}]"),
+                    format!("frame {} comes after frame {p}: frames must be in increasing order", f.frame),
+                ));
             }
         }
         self.previous = Some(f.frame);
         if f.people.len() > MAX_PERSONS_PER_FRAME {
-            return Err(err(name, format!("frames[{fi}] (frame {})", f.frame), format!("{} persons, more than the {MAX_PERSONS_PER_FRAME} this tool accepts in one frame", f.people.len())));
+            return Err(err(
+                name,
+                format!("frames[{fi}] (frame {})", f.frame),
+                format!("{} persons, more than the {MAX_PERSONS_PER_FRAME} this tool accepts in one frame", f.people.len()),
+            ));
         }
         let want = self.layout.keypoint_count();
         let mut people = Vec::with_capacity(f.people.len());
@@ -247,7 +265,11 @@ impl FrameChecker {
             let mut kps = Vec::with_capacity(want);
             for (ki, k) in p.keypoints.iter().enumerate() {
                 if !k[0].is_finite() || !k[1].is_finite() {
-                    return Err(err(name, format!("{place} keypoints[{ki}]"), format!("coordinates must be finite, found ({}, {})", k[0], k[1])));
+                    return Err(err(
+                        name,
+                        format!("{place} keypoints[{ki}]"),
+                        format!("coordinates must be finite, found ({}, {})", k[0], k[1]),
+                    ));
                 }
                 if !(0.0..=1.0).contains(&k[2]) {
                     return Err(err(name, format!("{place} keypoints[{ki}]"), format!("score must be in [0, 1], found {}", k[2])));
@@ -332,14 +354,23 @@ pub fn stream_tracks2d<S: Tracks2dSink>(path: &Path, threshold: f32, sink: &mut 
 
 /// [`stream_tracks2d`] reporting the first problem met in file order, without reading the file
 /// again (for a single problem, the same error as [`Tracks2d::read`]).
-pub fn stream_tracks2d_first_error<S: Tracks2dSink>(path: &Path, threshold: f32, sink: &mut S) -> Result<Tracks2dSummary, StreamError<S::Error>> {
+pub fn stream_tracks2d_first_error<S: Tracks2dSink>(
+    path: &Path,
+    threshold: f32,
+    sink: &mut S,
+) -> Result<Tracks2dSummary, StreamError<S::Error>> {
     let name = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|e| StreamError::Format(err(&name, "file", format!("cannot read: {e}"))))?;
     stream_tracks2d_from(file, &name, threshold, sink)
 }
 
 /// [`stream_tracks2d_first_error`] from any reader; `name` names it in errors.
-pub fn stream_tracks2d_from<R: std::io::Read, S: Tracks2dSink>(reader: R, name: &str, threshold: f32, sink: &mut S) -> Result<Tracks2dSummary, StreamError<S::Error>> {
+pub fn stream_tracks2d_from<R: std::io::Read, S: Tracks2dSink>(
+    reader: R,
+    name: &str,
+    threshold: f32,
+    sink: &mut S,
+) -> Result<Tracks2dSummary, StreamError<S::Error>> {
     let reader = std::io::BufReader::with_capacity(64 << 10, Utf8Checked::new(reader));
     let mut de = serde_json::Deserializer::from_reader(reader);
     let mut st = StreamState {
@@ -363,7 +394,11 @@ pub fn stream_tracks2d_from<R: std::io::Read, S: Tracks2dSink>(reader: R, name: 
         return Err(stop);
     }
     let json = |e: serde_json::Error| {
-        let problem = if e.is_io() { format!("the file is not valid UTF-8 text or cannot be read: {e}") } else { format!("not a {TRACKS2D_FORMAT} file: {e}") };
+        let problem = if e.is_io() {
+            format!("the file is not valid UTF-8 text or cannot be read: {e}")
+        } else {
+            format!("not a {TRACKS2D_FORMAT} file: {e}")
+        };
         StreamError::Format(err(name, format!("line {} column {}", e.line(), e.column()), problem))
     };
     parsed.map_err(json)?;
@@ -411,8 +446,14 @@ impl<S: Tracks2dSink> StreamState<'_, S> {
         if let Some((field, _)) = missing.iter().find(|m| m.1) {
             return Err(StreamError::Unstreamable(format!("\"frames\" comes before \"{field}\"")));
         }
-        let header = check_header(self.format.as_deref().unwrap_or_default(), self.image.expect("checked"), self.camera.flatten(), self.fps.flatten(), self.name)
-            .map_err(StreamError::Format)?;
+        let header = check_header(
+            self.format.as_deref().unwrap_or_default(),
+            self.image.expect("checked"),
+            self.camera.flatten(),
+            self.fps.flatten(),
+            self.name,
+        )
+        .map_err(StreamError::Format)?;
         self.header = Some(header);
         self.checker = Some(FrameChecker::new(self.layout.expect("checked"), self.threshold));
         if let Err(e) = self.sink.header(&header) {
@@ -467,7 +508,11 @@ impl<'de, S: Tracks2dSink> serde::de::Visitor<'de> for FileSeed<'_, '_, S> {
         use serde::de::Error;
         let st = self.0;
         // A repeated field is refused at its key, before its value is read, as the derive does.
-        fn set<'de, T: Deserialize<'de>, A: serde::de::MapAccess<'de>>(slot: &mut Option<T>, field: &'static str, map: &mut A) -> Result<(), A::Error> {
+        fn set<'de, T: Deserialize<'de>, A: serde::de::MapAccess<'de>>(
+            slot: &mut Option<T>,
+            field: &'static str,
+            map: &mut A,
+        ) -> Result<(), A::Error> {
             if slot.is_some() {
                 return Err(A::Error::duplicate_field(field));
             }
@@ -642,9 +687,8 @@ impl Poses3dFile {
     pub fn read(path: &Path) -> Result<Self, FormatError> {
         let name = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|e| err(&name, "file", format!("cannot read: {e}")))?;
-        let file: Poses3dFile = serde_json::from_slice(&bytes).map_err(|e| {
-            err(&name, format!("line {} column {}", e.line(), e.column()), format!("not a {POSES3D_FORMAT} file: {e}"))
-        })?;
+        let file: Poses3dFile = serde_json::from_slice(&bytes)
+            .map_err(|e| err(&name, format!("line {} column {}", e.line(), e.column()), format!("not a {POSES3D_FORMAT} file: {e}")))?;
         if file.format != POSES3D_FORMAT {
             return Err(err(&name, "format", format!("expected \"{POSES3D_FORMAT}\", found \"{}\"", file.format)));
         }
@@ -678,9 +722,8 @@ impl AtomicFile {
             Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
             _ => std::path::PathBuf::from("."),
         };
-        let file_name = path
-            .file_name()
-            .ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "output path has no file name"))?;
+        let file_name =
+            path.file_name().ok_or_else(|| std::io::Error::new(std::io::ErrorKind::InvalidInput, "output path has no file name"))?;
         // Unique per process and per call, so two writers (threads or processes) never share one.
         static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -784,7 +827,9 @@ mod tests {
     }
 
     fn file(frames: &str) -> String {
-        format!("{{\"format\":\"potr3d.tracks2d.v1\",\"image\":{{\"width\":640,\"height\":480}},\"layout\":\"body15\",\"frames\":[{frames}]}}")
+        format!(
+            "{{\"format\":\"potr3d.tracks2d.v1\",\"image\":{{\"width\":640,\"height\":480}},\"layout\":\"body15\",\"frames\":[{frames}]}}"
+        )
     }
 
     #[test]
@@ -801,7 +846,7 @@ mod tests {
     fn refuses_bad_inputs_naming_the_place() {
         let cases = [
             (file(&format!("{{\"frame\":3,\"people\":[]}},{{\"frame\":1,\"people\":[{}]}}", body15_person(1, 0.5))), "increasing order"),
-            (file(&format!("{{\"frame\":3,\"people\":[]}},{{\"frame\":3,\"people\":[]}}")), "appears twice"),
+            (file("{\"frame\":3,\"people\":[]},{\"frame\":3,\"people\":[]}"), "appears twice"),
             (file(&format!("{{\"frame\":0,\"people\":[{}]}}", body15_person(1, 1.5))), "score must be in [0, 1]"),
             (file(&format!("{{\"frame\":0,\"people\":[{},{}]}}", body15_person(1, 0.5), body15_person(1, 0.5))), "id 1 appears twice"),
             (file("{\"frame\":0,\"people\":[{\"id\":1,\"keypoints\":[[1,2,0.5]]}]}"), "1 keypoints, but layout Body15 has 15"),
@@ -898,7 +943,8 @@ mod tests {
     #[test]
     fn absurd_frame_span_is_refused_before_allocation() {
         // Two frames 10^19 apart: a dense timeline would need exabytes.
-        let text = file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":18446744073709551615,\"people\":[]}}", body15_person(1, 0.5)));
+        let text =
+            file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":18446744073709551615,\"people\":[]}}", body15_person(1, 0.5)));
         let e = refused(&text);
         assert!(e.contains("frames: frames 0 to 18446744073709551615 span more than the 1080000 frames"), "{e}");
     }
@@ -1051,7 +1097,7 @@ mod tests {
 
     #[test]
     fn streamed_reader_gives_the_whole_file_readers_frames() {
-        let mut people = vec![body15_person(7, 0.9), body15_person(3, 0.2)];
+        let mut people = [body15_person(7, 0.9), body15_person(3, 0.2)];
         let frames: Vec<String> = (0..30u64)
             .filter(|f| f % 7 != 3)
             .map(|f| {
@@ -1082,13 +1128,16 @@ mod tests {
         let frames = serde_json::to_string(&v["frames"]).unwrap();
         // Legal JSON that the whole-file reader takes: the stream says it cannot, and sends nothing
         // when "frames" comes first.
-        let first = format!("{{\"frames\":{frames},\"format\":\"potr3d.tracks2d.v1\",\"image\":{{\"width\":640,\"height\":480}},\"layout\":\"body15\"}}");
+        let first = format!(
+            "{{\"frames\":{frames},\"format\":\"potr3d.tracks2d.v1\",\"image\":{{\"width\":640,\"height\":480}},\"layout\":\"body15\"}}"
+        );
         assert!(Tracks2d::from_bytes(first.as_bytes(), "f.json", 0.3).is_ok());
         let mut c = Collect::default();
         let e = stream_error_text(stream_tracks2d_from(first.as_bytes(), "f.json", 0.3, &mut c));
         assert_eq!(e, "unstreamable: \"frames\" comes before \"format\"");
         assert!(c.header.is_none() && c.frames.is_empty());
-        let late_camera = ok.replacen('}', "},\"zzz\":1", 0).trim_end_matches('}').to_string() + ",\"camera\":{\"fx\":1,\"fy\":1,\"cx\":0,\"cy\":0}}";
+        let late_camera =
+            ok.replacen('}', "},\"zzz\":1", 0).trim_end_matches('}').to_string() + ",\"camera\":{\"fx\":1,\"fy\":1,\"cx\":0,\"cy\":0}}";
         assert!(Tracks2d::from_bytes(late_camera.as_bytes(), "c.json", 0.3).is_ok(), "{late_camera}");
         let e = stream_error_text(stream_tracks2d_from(late_camera.as_bytes(), "c.json", 0.3, &mut Collect::default()));
         assert_eq!(e, "unstreamable: \"camera\" comes after \"frames\"");
@@ -1114,14 +1163,20 @@ mod tests {
         let mut s = Fails(0);
         assert_eq!(stream_error_text(stream_tracks2d_from(good.as_bytes(), "g.json", 0.3, &mut s)), "sink: sink refused frame 0");
         assert_eq!(s.0, 1, "no call after the sink's first error");
-        let bad = file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":1,\"people\":[{}]}}", body15_person(1, 0.5), body15_person(1, 2.0)));
+        let bad =
+            file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":1,\"people\":[{}]}}", body15_person(1, 0.5), body15_person(1, 2.0)));
         let e = stream_error_text(stream_tracks2d_from(bad.as_bytes(), "b.json", 0.3, &mut Fails(0)));
         assert!(e.contains("b.json: frames[1] (frame 1) people[0] (id 1) keypoints[0]: score must be in [0, 1]"), "{e}");
     }
 
     #[test]
     fn frames_writer_writes_serde_jsons_bytes() {
-        let whole = Tracks2d::from_bytes(file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":2,\"people\":[]}}", body15_person(7, 0.9))).as_bytes(), "t.json", 0.3).unwrap();
+        let whole = Tracks2d::from_bytes(
+            file(&format!("{{\"frame\":0,\"people\":[{}]}},{{\"frame\":2,\"people\":[]}}", body15_person(7, 0.9))).as_bytes(),
+            "t.json",
+            0.3,
+        )
+        .unwrap();
         for file in [whole.to_file(), Tracks2dFile { frames: vec![], ..whole.to_file() }] {
             let mut header = file.clone();
             header.frames.clear();
@@ -1151,7 +1206,8 @@ mod tests {
         assert_eq!(std::fs::read(&p).unwrap(), b"previous");
         f.commit().unwrap();
         assert_eq!(std::fs::read(&p).unwrap().len(), 200_000);
-        let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+        let leftovers: Vec<_> =
+            std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
         assert!(leftovers.is_empty(), "{leftovers:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -1193,7 +1249,8 @@ mod tests {
         write_atomic(&p, b"first").unwrap();
         write_atomic(&p, b"second").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"second");
-        let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
+        let leftovers: Vec<_> =
+            std::fs::read_dir(&dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().contains(".tmp-")).collect();
         assert!(leftovers.is_empty());
         std::fs::remove_dir_all(&dir).unwrap();
     }

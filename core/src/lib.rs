@@ -4,6 +4,7 @@
 //! Both the candle side (model, exporter, trainer) and the tract runtime depend on this crate,
 //! and it depends on neither, so the runtime never links candle.
 
+pub mod baselines;
 pub mod batch;
 pub mod camera;
 pub mod canvas;

@@ -192,10 +192,16 @@ mod tests {
     fn plot_draws_each_series_and_the_text() {
         let a: Vec<(f64, f64)> = (0..50).map(|i| (i as f64, 10.0 / (1.0 + i as f64))).collect();
         let b = [(10.0, 3.0), (40.0, 1.0)];
-        let c = line_plot("loss", "step", &[Series { label: "train", colour: [0, 90, 200], points: &a }, Series { label: "val", colour: [220, 30, 30], points: &b }], 600, 360);
-        assert!(c.pixels.iter().any(|&p| p == [0, 90, 200]));
-        assert!(c.pixels.iter().any(|&p| p == [220, 30, 30]));
-        assert!(c.pixels.iter().any(|&p| p == [40, 40, 40]));
+        let c = line_plot(
+            "loss",
+            "step",
+            &[Series { label: "train", colour: [0, 90, 200], points: &a }, Series { label: "val", colour: [220, 30, 30], points: &b }],
+            600,
+            360,
+        );
+        assert!(c.pixels.contains(&[0, 90, 200]));
+        assert!(c.pixels.contains(&[220, 30, 30]));
+        assert!(c.pixels.contains(&[40, 40, 40]));
         if let Ok(p) = std::env::var("POTR3D_PLOT_OUT") {
             std::fs::write(p, c.to_png()).unwrap();
         }
@@ -214,9 +220,14 @@ mod tests {
         let c = bar_chart("step", &bars, colour, 640);
         let (a, b) = (bar_length(&c, 0, colour), bar_length(&c, 1, colour));
         assert!(b > 0 && (a as f64 / b as f64 - 4.0).abs() < 0.1, "lengths {a} and {b}");
-        assert!(c.pixels.iter().any(|&p| p == [40, 40, 40]), "no text drawn");
+        assert!(c.pixels.contains(&[40, 40, 40]), "no text drawn");
         // Negative control: the measure tells equal bars from a 4:1 pair.
-        let same = bar_chart("step", &[Bar { label: "a", value: 1.0, note: String::new() }, Bar { label: "b", value: 1.0, note: String::new() }], colour, 640);
+        let same = bar_chart(
+            "step",
+            &[Bar { label: "a", value: 1.0, note: String::new() }, Bar { label: "b", value: 1.0, note: String::new() }],
+            colour,
+            640,
+        );
         assert_eq!(bar_length(&same, 0, colour), bar_length(&same, 1, colour));
     }
 }

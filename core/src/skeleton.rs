@@ -115,11 +115,7 @@ pub struct Keypoint2 {
 ///   with their mean confidence; when none does, the mean of all five with the highest of their
 ///   confidences (which is then below the threshold, so the joint stays masked).
 pub fn coco17_to_body15(coco: &[Keypoint2; 17], threshold: f32) -> [Keypoint2; 15] {
-    let mid = |a: Keypoint2, b: Keypoint2| Keypoint2 {
-        x: 0.5 * (a.x + b.x),
-        y: 0.5 * (a.y + b.y),
-        score: a.score.min(b.score),
-    };
+    let mid = |a: Keypoint2, b: Keypoint2| Keypoint2 { x: 0.5 * (a.x + b.x), y: 0.5 * (a.y + b.y), score: a.score.min(b.score) };
     let face = &coco[0..5];
     let confident: Vec<&Keypoint2> = face.iter().filter(|k| k.score >= threshold).collect();
     let head = if confident.is_empty() {
@@ -139,23 +135,7 @@ pub fn coco17_to_body15(coco: &[Keypoint2; 17], threshold: f32) -> [Keypoint2; 1
     };
     let (l_sh, r_sh, l_el, r_el, l_wr, r_wr) = (coco[5], coco[6], coco[7], coco[8], coco[9], coco[10]);
     let (l_hip, r_hip, l_kn, r_kn, l_an, r_an) = (coco[11], coco[12], coco[13], coco[14], coco[15], coco[16]);
-    [
-        mid(l_hip, r_hip),
-        r_hip,
-        r_kn,
-        r_an,
-        l_hip,
-        l_kn,
-        l_an,
-        mid(l_sh, r_sh),
-        head,
-        l_sh,
-        l_el,
-        l_wr,
-        r_sh,
-        r_el,
-        r_wr,
-    ]
+    [mid(l_hip, r_hip), r_hip, r_kn, r_an, l_hip, l_kn, l_an, mid(l_sh, r_sh), head, l_sh, l_el, l_wr, r_sh, r_el, r_wr]
 }
 
 #[cfg(test)]

@@ -62,7 +62,10 @@ fn scene(frames: usize, people: usize, noise_px: f32, seed: u64, pacing: bool) -
         .map(|i| {
             let z = 4.0 + 1.5 * i as f32;
             let dir = if i % 2 == 0 { 1.0 } else { -1.0 };
-            ([-1.5 * dir, 0.05, z], 1.1 * dir, rng.range(0.0, 6.28) as f32)
+            // 6.28, not TAU: the committed procedural samples were drawn with it.
+            #[allow(clippy::approx_constant)]
+            let phase = rng.range(0.0, 6.28) as f32;
+            ([-1.5 * dir, 0.05, z], 1.1 * dir, phase)
         })
         .collect();
     let mut truth = vec![Vec::with_capacity(frames); people];
@@ -98,7 +101,14 @@ fn scene(frames: usize, people: usize, noise_px: f32, seed: u64, pacing: bool) -
             Frame2d { frame: f as u64, people }
         })
         .collect();
-    let file = Tracks2dFile { format: TRACKS2D_FORMAT.into(), image, camera: Some(camera), fps: Some(30.0), layout: Layout::Body15, frames: out_frames };
+    let file = Tracks2dFile {
+        format: TRACKS2D_FORMAT.into(),
+        image,
+        camera: Some(camera),
+        fps: Some(30.0),
+        layout: Layout::Body15,
+        frames: out_frames,
+    };
     (file, truth)
 }
 
@@ -118,8 +128,23 @@ pub fn scene_as_coco(file: &Tracks2dFile, seed: u64) -> serde_json::Value {
             // COCO order: nose, eyes, ears, then shoulders, elbows, wrists, hips, knees, ankles
             // (left before right).
             let coco: Vec<[f32; 3]> = vec![
-                face(0.0, 0.1), face(0.15, -0.05), face(-0.15, -0.05), face(0.3, 0.0), face(-0.3, 0.0),
-                k[9], k[12], k[10], k[13], k[11], k[14], k[4], k[1], k[5], k[2], k[6], k[3],
+                face(0.0, 0.1),
+                face(0.15, -0.05),
+                face(-0.15, -0.05),
+                face(0.3, 0.0),
+                face(-0.3, 0.0),
+                k[9],
+                k[12],
+                k[10],
+                k[13],
+                k[11],
+                k[14],
+                k[4],
+                k[1],
+                k[5],
+                k[2],
+                k[6],
+                k[3],
             ];
             let visible: Vec<&[f32; 3]> = coco.iter().filter(|q| q[2] > 0.0).collect();
             if visible.is_empty() {
@@ -176,7 +201,8 @@ mod tests {
 
     #[test]
     fn pacing_walkers_stay_in_view_where_walkers_leave_it() {
-        let visible = |f: &Tracks2dFile| f.frames.iter().flat_map(|fr| &fr.people).filter(|p| p.keypoints.iter().all(|k| k[2] > 0.0)).count();
+        let visible =
+            |f: &Tracks2dFile| f.frames.iter().flat_map(|fr| &fr.people).filter(|p| p.keypoints.iter().all(|k| k[2] > 0.0)).count();
         let (pacing, _) = pacing_scene(3000, 3, 1.5, 1);
         assert_eq!(visible(&pacing), 3000 * 3);
         let (walking, _) = walking_scene(3000, 3, 1.5, 1);

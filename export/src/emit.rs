@@ -46,7 +46,12 @@ fn attr_int(name: &str, i: i64) -> pb::AttributeProto {
     pb::AttributeProto { name: name.into(), r#type: pb::attribute_proto::AttributeType::Int as i32, i, ..Default::default() }
 }
 fn attr_ints(name: &str, ints: &[i64]) -> pb::AttributeProto {
-    pb::AttributeProto { name: name.into(), r#type: pb::attribute_proto::AttributeType::Ints as i32, ints: ints.to_vec(), ..Default::default() }
+    pb::AttributeProto {
+        name: name.into(),
+        r#type: pb::attribute_proto::AttributeType::Ints as i32,
+        ints: ints.to_vec(),
+        ..Default::default()
+    }
 }
 fn attr_float(name: &str, f: f32) -> pb::AttributeProto {
     pb::AttributeProto { name: name.into(), r#type: pb::attribute_proto::AttributeType::Float as i32, f, ..Default::default() }
@@ -68,7 +73,10 @@ fn value_info(name: &str, elem: DataType, dims: &[SymDim]) -> pb::ValueInfoProto
         name: name.into(),
         r#type: Some(pb::TypeProto {
             denotation: String::new(),
-            value: Some(pb::type_proto::Value::TensorType(pb::type_proto::Tensor { elem_type: elem as i32, shape: Some(pb::TensorShapeProto { dim }) })),
+            value: Some(pb::type_proto::Value::TensorType(pb::type_proto::Tensor {
+                elem_type: elem as i32,
+                shape: Some(pb::TensorShapeProto { dim }),
+            })),
         }),
         ..Default::default()
     }
@@ -121,7 +129,13 @@ impl OnnxGraph {
     /// Declares `v` as a graph output called `name` (through an Identity, so that the output
     /// name is stable whatever node produced it).
     pub fn output_f32(&mut self, v: &Value, name: &str, dims: &[SymDim]) {
-        self.nodes.push(pb::NodeProto { op_type: "Identity".into(), name: format!("{name}_out"), input: vec![v.name.clone()], output: vec![name.into()], ..Default::default() });
+        self.nodes.push(pb::NodeProto {
+            op_type: "Identity".into(),
+            name: format!("{name}_out"),
+            input: vec![v.name.clone()],
+            output: vec![name.into()],
+            ..Default::default()
+        });
         self.outputs.push(value_info(name, DataType::Float, dims));
     }
 
@@ -211,7 +225,14 @@ impl Graph for OnnxGraph {
 
     fn reshape(&mut self, x: &Value, dims: &[Dim]) -> GResult<Value> {
         // ONNX Reshape: 0 copies the input's dimension, -1 is inferred (allowzero = 0).
-        let spec: Vec<i64> = dims.iter().map(|d| match d { Dim::Keep => 0, Dim::Infer => -1, Dim::Fixed(n) => *n as i64 }).collect();
+        let spec: Vec<i64> = dims
+            .iter()
+            .map(|d| match d {
+                Dim::Keep => 0,
+                Dim::Infer => -1,
+                Dim::Fixed(n) => *n as i64,
+            })
+            .collect();
         let shape = self.const_i64(&spec);
         Ok(self.node("Reshape", &[&x.name, &shape.name], vec![], dims.len(), x.elem))
     }
@@ -255,6 +276,10 @@ impl Graph for OnnxGraph {
     }
     fn div(&mut self, a: &Value, b: &Value) -> GResult<Value> {
         Ok(self.binary("Div", a, b))
+    }
+
+    fn sqrt(&mut self, x: &Value) -> GResult<Value> {
+        Ok(self.node("Sqrt", &[&x.name], vec![], x.rank, x.elem))
     }
 
     fn matmul(&mut self, a: &Value, b: &Value) -> GResult<Value> {
@@ -301,7 +326,13 @@ impl Graph for OnnxGraph {
     fn layer_norm(&mut self, x: &Value, p: &LayerNormParams) -> GResult<Value> {
         let g = self.emit_param(&p.gamma, false)?;
         let b = self.emit_param(&p.beta, false)?;
-        Ok(self.node("LayerNormalization", &[&x.name, &g.name, &b.name], vec![attr_int("axis", -1), attr_float("epsilon", p.eps as f32)], x.rank, x.elem))
+        Ok(self.node(
+            "LayerNormalization",
+            &[&x.name, &g.name, &b.name],
+            vec![attr_int("axis", -1), attr_float("epsilon", p.eps as f32)],
+            x.rank,
+            x.elem,
+        ))
     }
 
     fn gelu(&mut self, x: &Value) -> GResult<Value> {

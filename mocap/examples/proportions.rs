@@ -19,20 +19,7 @@ fn pct(v: &mut [f32], p: f32) -> f32 {
 fn main() {
     println!(
         "{:<44} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>13} {:>6} {:>6}",
-        "file",
-        "rig",
-        "sh_w",
-        "hip_w",
-        "pe-hd",
-        "pe-th",
-        "th-hd",
-        "femur",
-        "tibia",
-        "u_arm",
-        "f_arm",
-        "u_arm p5-p95",
-        "floor",
-        "facing"
+        "file", "rig", "sh_w", "hip_w", "pe-hd", "pe-th", "th-hd", "femur", "tibia", "u_arm", "f_arm", "u_arm p5-p95", "floor", "facing"
     );
     for path in std::env::args().skip(1) {
         let m = match load_body15_with(&path, &LoadOptions::default()) {
@@ -45,9 +32,7 @@ fn main() {
         let j = &m.joints;
         let series = |f: &dyn Fn(&[[f32; 3]; 15]) -> f32| -> Vec<f32> { j.iter().map(f).collect() };
         let med = |mut v: Vec<f32>| pct(&mut v, 0.5);
-        let sym = |a: usize, b: usize, c: usize, d: usize| {
-            move |p: &[[f32; 3]; 15]| 0.5 * (dist(p[a], p[b]) + dist(p[c], p[d]))
-        };
+        let sym = |a: usize, b: usize, c: usize, d: usize| move |p: &[[f32; 3]; 15]| 0.5 * (dist(p[a], p[b]) + dist(p[c], p[d]));
         let mut uarm = series(&sym(9, 10, 12, 13));
         let (u5, u95) = (pct(&mut uarm, 0.05), pct(&mut uarm, 0.95));
         let floor = j.iter().map(|p| p[3][1].min(p[6][1])).fold(f32::INFINITY, f32::min);

@@ -214,11 +214,7 @@ fn parse_hierarchy(lines: &[&str], file: &str) -> Result<(Vec<Joint>, usize), Mo
             }
             if let Some(j) = pending_open {
                 if tok != "{" {
-                    return Err(MocapError::parse(
-                        file,
-                        line,
-                        format!("expected `{{` to open `{}`, found `{tok}`", joints[j].joint.name),
-                    ));
+                    return Err(MocapError::parse(file, line, format!("expected `{{` to open `{}`, found `{tok}`", joints[j].joint.name)));
                 }
                 pending_open = None;
                 stack.push(j);
@@ -286,19 +282,11 @@ fn parse_hierarchy(lines: &[&str], file: &str) -> Result<(Vec<Joint>, usize), Mo
                         return Err(MocapError::parse(file, line, "`OFFSET` outside any joint"));
                     };
                     if joints[c].line_of_offset.is_some() {
-                        return Err(MocapError::parse(
-                            file,
-                            line,
-                            format!("second `OFFSET` for `{}`", joints[c].joint.name),
-                        ));
+                        return Err(MocapError::parse(file, line, format!("second `OFFSET` for `{}`", joints[c].joint.name)));
                     }
                     let args = &toks[i..];
                     if args.len() < 3 {
-                        return Err(MocapError::parse(
-                            file,
-                            line,
-                            format!("expected 3 numbers after `OFFSET`, found {}", args.len()),
-                        ));
+                        return Err(MocapError::parse(file, line, format!("expected 3 numbers after `OFFSET`, found {}", args.len())));
                     }
                     let mut offset = [0f32; 3];
                     for (k, o) in offset.iter_mut().enumerate() {
@@ -316,11 +304,7 @@ fn parse_hierarchy(lines: &[&str], file: &str) -> Result<(Vec<Joint>, usize), Mo
                         return Err(MocapError::parse(file, line, "`CHANNELS` in an `End Site`"));
                     }
                     if joints[c].has_channels {
-                        return Err(MocapError::parse(
-                            file,
-                            line,
-                            format!("second `CHANNELS` for `{}`", joints[c].joint.name),
-                        ));
+                        return Err(MocapError::parse(file, line, format!("second `CHANNELS` for `{}`", joints[c].joint.name)));
                     }
                     let Some(count_tok) = toks.get(i) else {
                         return Err(MocapError::parse(file, line, "`CHANNELS` without a count"));
@@ -328,26 +312,16 @@ fn parse_hierarchy(lines: &[&str], file: &str) -> Result<(Vec<Joint>, usize), Mo
                     i += 1;
                     let count: usize = match count_tok.parse() {
                         Ok(n) if n <= 6 => n,
-                        _ => {
-                            return Err(MocapError::parse(
-                                file,
-                                line,
-                                format!("bad channel count `{count_tok}` (expected 0 to 6)"),
-                            ))
-                        }
+                        _ => return Err(MocapError::parse(file, line, format!("bad channel count `{count_tok}` (expected 0 to 6)"))),
                     };
                     let names = &toks[i..];
                     if names.len() < count {
-                        return Err(MocapError::parse(
-                            file,
-                            line,
-                            format!("`CHANNELS {count}` lists {} channel names", names.len()),
-                        ));
+                        return Err(MocapError::parse(file, line, format!("`CHANNELS {count}` lists {} channel names", names.len())));
                     }
                     let mut channels = Vec::with_capacity(count);
                     for name in &names[..count] {
-                        let ch = Channel::from_name(name)
-                            .ok_or_else(|| MocapError::parse(file, line, format!("unknown channel `{name}`")))?;
+                        let ch =
+                            Channel::from_name(name).ok_or_else(|| MocapError::parse(file, line, format!("unknown channel `{name}`")))?;
                         if channels.contains(&ch) {
                             return Err(MocapError::parse(file, line, format!("channel `{name}` listed twice")));
                         }
@@ -409,11 +383,9 @@ fn parse_hierarchy(lines: &[&str], file: &str) -> Result<(Vec<Joint>, usize), Mo
         return Err(MocapError::parse(file, last, "empty file (expected `HIERARCHY`)"));
     }
     match stack.last().or(pending_open.as_ref()) {
-        Some(&c) => Err(MocapError::parse(
-            file,
-            last,
-            format!("file ends inside `{}` (line {})", joints[c].joint.name, joints[c].joint.line),
-        )),
+        Some(&c) => {
+            Err(MocapError::parse(file, last, format!("file ends inside `{}` (line {})", joints[c].joint.name, joints[c].joint.line)))
+        }
         None => Err(MocapError::parse(file, last, "file ends before `MOTION`")),
     }
 }
@@ -454,13 +426,7 @@ fn labelled_value<'a>(glued: &'a str, label: &str) -> Option<&'a str> {
 
 type Motion = (usize, f64, Vec<f32>);
 
-fn parse_motion(
-    lines: &[&str],
-    motion_line: usize,
-    channel_count: usize,
-    joints: &[Joint],
-    file: &str,
-) -> Result<Motion, MocapError> {
+fn parse_motion(lines: &[&str], motion_line: usize, channel_count: usize, joints: &[Joint], file: &str) -> Result<Motion, MocapError> {
     // The next non-blank lines after MOTION must be `Frames:` and `Frame Time:`.
     let mut rest = lines.iter().enumerate().skip(motion_line + 1).filter(|(_, l)| !l.trim().is_empty());
     // `split('\n')` yields an empty last piece when the text ends with a newline.
@@ -469,17 +435,13 @@ fn parse_motion(
     // `Frames:` is far larger than the file.
     let remaining_bytes: usize = lines[motion_line..].iter().map(|l| l.len() + 1).sum();
 
-    let (frames_idx, frames_raw) = rest
-        .next()
-        .ok_or_else(|| MocapError::parse(file, last_line, "file ends after `MOTION` (expected `Frames:`)"))?;
+    let (frames_idx, frames_raw) =
+        rest.next().ok_or_else(|| MocapError::parse(file, last_line, "file ends after `MOTION` (expected `Frames:`)"))?;
     let glued: String = frames_raw.split_ascii_whitespace().collect();
     let frames_line = frames_idx + 1;
-    let frames_tok = labelled_value(&glued, "Frames").ok_or_else(|| {
-        MocapError::parse(file, frames_line, format!("expected `Frames: N`, found `{}`", frames_raw.trim()))
-    })?;
-    let frames: u64 = frames_tok
-        .parse()
-        .map_err(|_| MocapError::parse(file, frames_line, format!("bad frame count `{frames_tok}`")))?;
+    let frames_tok = labelled_value(&glued, "Frames")
+        .ok_or_else(|| MocapError::parse(file, frames_line, format!("expected `Frames: N`, found `{}`", frames_raw.trim())))?;
+    let frames: u64 = frames_tok.parse().map_err(|_| MocapError::parse(file, frames_line, format!("bad frame count `{frames_tok}`")))?;
     if frames > MAX_FRAMES || frames.saturating_mul(channel_count as u64) > MAX_VALUES {
         return Err(MocapError::TooLarge {
             file: file.to_string(),
@@ -490,14 +452,12 @@ fn parse_motion(
     }
     let frames = frames as usize;
 
-    let (time_idx, time_raw) = rest
-        .next()
-        .ok_or_else(|| MocapError::parse(file, last_line, "file ends after `Frames:` (expected `Frame Time:`)"))?;
+    let (time_idx, time_raw) =
+        rest.next().ok_or_else(|| MocapError::parse(file, last_line, "file ends after `Frames:` (expected `Frame Time:`)"))?;
     let time_line = time_idx + 1;
     let glued: String = time_raw.split_ascii_whitespace().collect();
-    let time_tok = labelled_value(&glued, "FrameTime").ok_or_else(|| {
-        MocapError::parse(file, time_line, format!("expected `Frame Time: T`, found `{}`", time_raw.trim()))
-    })?;
+    let time_tok = labelled_value(&glued, "FrameTime")
+        .ok_or_else(|| MocapError::parse(file, time_line, format!("expected `Frame Time: T`, found `{}`", time_raw.trim())))?;
     let frame_time: f64 = match time_tok.parse::<f64>() {
         Ok(t) if (MIN_FRAME_TIME..=MAX_FRAME_TIME).contains(&t) => t,
         _ => {
@@ -514,14 +474,7 @@ fn parse_motion(
         joints
             .iter()
             .find(|j| k >= j.first_channel && k < j.first_channel + j.channels.len())
-            .map(|j| {
-                format!(
-                    "value {} of {channel_count}, {} of `{}`",
-                    k + 1,
-                    j.channels[k - j.first_channel].name(),
-                    j.name
-                )
-            })
+            .map(|j| format!("value {} of {channel_count}, {} of `{}`", k + 1, j.channels[k - j.first_channel].name(), j.name))
             .unwrap_or_else(|| format!("value {}", k + 1))
     };
 
@@ -530,11 +483,7 @@ fn parse_motion(
     for (idx, raw) in rest {
         let line = idx + 1;
         if read == frames {
-            return Err(MocapError::parse(
-                file,
-                line,
-                format!("more frame lines than `Frames: {frames}` (line {frames_line})"),
-            ));
+            return Err(MocapError::parse(file, line, format!("more frame lines than `Frames: {frames}` (line {frames_line})")));
         }
         let start = values.len();
         let mut found = 0usize;
@@ -542,9 +491,7 @@ fn parse_motion(
             if found < channel_count {
                 let v = match tok.parse::<f32>() {
                     Ok(v) if v.is_finite() => v,
-                    _ => {
-                        return Err(MocapError::parse(file, line, format!("bad number `{tok}` ({})", describe(found))))
-                    }
+                    _ => return Err(MocapError::parse(file, line, format!("bad number `{tok}` ({})", describe(found)))),
                 };
                 values.push(v);
             }
@@ -552,11 +499,7 @@ fn parse_motion(
         }
         if found != channel_count {
             values.truncate(start);
-            return Err(MocapError::parse(
-                file,
-                line,
-                format!("expected {channel_count} channel values, found {found}"),
-            ));
+            return Err(MocapError::parse(file, line, format!("expected {channel_count} channel values, found {found}")));
         }
         read += 1;
     }

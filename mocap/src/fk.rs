@@ -264,8 +264,7 @@ mod tests {
         let y = positioned_child("Yposition", "2").world_positions(OffsetMode::Add);
         assert!(close(y.frame(0)[1], [3.0, 2.0, 0.0]));
         // The child's own rotation turns its End Site, not itself.
-        let r = positioned_child("Xposition Yposition Zposition Zrotation", "3 0 0 -90")
-            .world_positions(OffsetMode::Replace);
+        let r = positioned_child("Xposition Yposition Zposition Zrotation", "3 0 0 -90").world_positions(OffsetMode::Replace);
         assert!(close(r.frame(0)[1], [3.0, 0.0, 0.0]));
         assert!(close(r.frame(0)[2], [4.0, 0.0, 0.0]), "{:?}", r.frame(0));
     }

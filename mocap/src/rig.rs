@@ -283,9 +283,7 @@ impl Rig {
             });
         }
         // `missing` is empty, so every lookup below succeeds; `ok_or` keeps it panic-free anyway.
-        let find = |n: &str| {
-            bvh.find(n).ok_or_else(|| MocapError::Rig { file: bvh.name.clone(), message: format!("no joint {n}") })
-        };
+        let find = |n: &str| bvh.find(n).ok_or_else(|| MocapError::Rig { file: bvh.name.clone(), message: format!("no joint {n}") });
         self.spec()
             .iter()
             .map(|(b, src)| {
@@ -293,15 +291,12 @@ impl Rig {
                     Source::Joint(n) => Resolved::Joint(find(n)?),
                     Source::SegmentMid(n) => {
                         let j = find(n)?;
-                        let end = bvh.end_site_of(j).ok_or_else(|| MocapError::Rig {
-                            file: bvh.name.clone(),
-                            message: format!("joint {n} has no End Site"),
-                        })?;
+                        let end = bvh
+                            .end_site_of(j)
+                            .ok_or_else(|| MocapError::Rig { file: bvh.name.clone(), message: format!("joint {n} has no End Site") })?;
                         Resolved::SegmentMid(j, end)
                     }
-                    Source::Beyond { from, to, distance } => {
-                        Resolved::Beyond { from: find(from)?, to: find(to)?, distance }
-                    }
+                    Source::Beyond { from, to, distance } => Resolved::Beyond { from: find(from)?, to: find(to)?, distance },
                     Source::Local { joint, offset } => Resolved::Local { joint: find(joint)?, offset },
                 };
                 Ok((*b, r))
@@ -325,9 +320,7 @@ impl Rig {
                 pose[b] = match r {
                     Resolved::Joint(j) => world[j].translation,
                     Resolved::SegmentMid(j, e) => mid(world[j].translation, world[e].translation),
-                    Resolved::Beyond { from, to, distance } => {
-                        beyond(world[from].translation, world[to].translation, distance)
-                    }
+                    Resolved::Beyond { from, to, distance } => beyond(world[from].translation, world[to].translation, distance),
                     Resolved::Local { joint, offset } => world[joint].apply(offset),
                 };
             }

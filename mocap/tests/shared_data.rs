@@ -97,8 +97,7 @@ fn check_motion(m: &Motion) -> Result<(), String> {
             return Err(format!("{} median {med:.3} m outside {:?}", c.name, c.range));
         }
         let worst = lens.iter().map(|l| (l - med).abs()).fold(0.0, f32::max);
-        let spread =
-            if m.rig == Rig::Bandai && c.name.ends_with("upper_arm") { BANDAI_UPPER_ARM_SPREAD } else { c.spread };
+        let spread = if m.rig == Rig::Bandai && c.name.ends_with("upper_arm") { BANDAI_UPPER_ARM_SPREAD } else { c.spread };
         if worst > spread {
             return Err(format!("{} varies by {worst:.4} m around {med:.3} (allowed {spread})", c.name));
         }
@@ -173,8 +172,7 @@ fn bandai_read_as_added_offsets_fails_the_bone_check() {
     let right = load_body15(&path, 30.0).unwrap();
     check_motion(&right).unwrap();
     // Negative control: the "add" reading doubles every bone, and the check catches it.
-    let wrong =
-        load_body15_with(&path, &LoadOptions { offset_mode: Some(OffsetMode::Add), ..LoadOptions::default() }).unwrap();
+    let wrong = load_body15_with(&path, &LoadOptions { offset_mode: Some(OffsetMode::Add), ..LoadOptions::default() }).unwrap();
     let err = check_motion(&wrong).expect_err("doubled bones must fail");
     assert!(err.contains("median"), "{err}");
     let femur = |m: &Motion| median(m.joints.iter().map(|p| dist(p[1], p[2])).collect());

@@ -133,6 +133,10 @@ impl Graph for CandleGraph {
         Ok(a.broadcast_div(b)?)
     }
 
+    fn sqrt(&mut self, x: &Tensor) -> GResult<Tensor> {
+        Ok(x.sqrt()?)
+    }
+
     fn matmul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
         // candle's CPU matmul mis-handles batch strides above rank 4: flatten the batch axes.
         let (ad, bd) = (a.dims().to_vec(), b.dims().to_vec());

@@ -34,6 +34,19 @@ pub struct Config {
     /// (4 x 2 fx / w, 7.6 m for fx = 0.95 w) instead of at the camera.
     #[serde(default = "default_root_depth_prior")]
     pub root_depth_prior: f32,
+    /// How keypoints enter the tokens. `true`: each person's keypoints relative to the mean of
+    /// its valid keypoints in that frame, divided by the person's 2D size (the RMS spread of its
+    /// valid keypoints, averaged over the clip), with the absolute screen position and size as
+    /// extra features; the root is decoded relative to that centre and size (depth = metric
+    /// size / 2D size). `false`: raw screen coordinates (models made before this switch, which
+    /// collapsed to a mean pose: the pose differences were 1 to 5 % of the input's range).
+    #[serde(default)]
+    pub person_norm: bool,
+    /// With `person_norm`: the root's raw depth (depth / focal in screen units) is
+    /// `(root_size_prior + head) / size`, `size` the person's 2D RMS spread in screen units; this
+    /// is the typical metric RMS spread of a person's keypoints seen by the camera (metres).
+    #[serde(default = "default_root_size_prior")]
+    pub root_size_prior: f32,
     /// Ablation switch: with `false` the layers have no IPST block (persons never see each
     /// other). Shipped models keep it on.
     #[serde(default = "default_true")]
@@ -49,6 +62,10 @@ fn default_true() -> bool {
 
 fn default_root_depth_prior() -> f32 {
     4.0
+}
+
+fn default_root_size_prior() -> f32 {
+    0.36
 }
 
 impl Default for Config {
@@ -69,6 +86,8 @@ impl Default for Config {
             mask_threshold: 0.3,
             layer_norm_eps: 1e-5,
             root_depth_prior: default_root_depth_prior(),
+            person_norm: true,
+            root_size_prior: default_root_size_prior(),
             ipst: true,
             sjtt: true,
         }
@@ -87,6 +106,16 @@ impl Config {
 
     pub fn head_dim(&self) -> usize {
         self.dim / self.heads
+    }
+
+    /// Numbers per keypoint fed to the embedding: screen x, y; or, with `person_norm`, the
+    /// normalised x, y, the person's screen centre x, y and its 2D size.
+    pub fn input_features(&self) -> usize {
+        if self.person_norm {
+            5
+        } else {
+            2
+        }
     }
 
     pub fn mlp_hidden(&self) -> usize {
@@ -125,6 +154,9 @@ impl Config {
         if !(self.root_depth_prior.is_finite() && self.root_depth_prior.abs() < 1000.0) {
             return bad(format!("root_depth_prior must be a finite number, found {}", self.root_depth_prior));
         }
+        if !(self.root_size_prior.is_finite() && self.root_size_prior > 0.0 && self.root_size_prior < 100.0) {
+            return bad(format!("root_size_prior must be in (0, 100) metres, found {}", self.root_size_prior));
+        }
         if !(self.layer_norm_eps > 0.0 && self.layer_norm_eps < 1.0) {
             return bad(format!("layer_norm_eps must be in (0, 1), found {}", self.layer_norm_eps));
         }
@@ -161,7 +193,7 @@ impl Config {
         if self.sjtt {
             per_layer += block_linear + attn(n * k, t);
         }
-        linear(2, d) + self.layers as u64 * per_layer + linear(d, 3)
+        linear(self.input_features() as u64, d) + self.layers as u64 * per_layer + linear(d, 3)
     }
 }
 
@@ -172,11 +204,9 @@ mod tests {
     #[test]
     fn default_is_valid_and_bad_configs_are_refused() {
         Config::default().validate().unwrap();
-        let mut c = Config::default();
-        c.heads = 7;
+        let c = Config { heads: 7, ..Config::default() };
         assert!(c.validate().unwrap_err().to_string().contains("multiple of heads"));
-        let mut c = Config::default();
-        c.joint_set = "coco99".into();
+        let c = Config { joint_set: "coco99".into(), ..Config::default() };
         assert!(c.validate().unwrap_err().to_string().contains("unknown joint set"));
         assert!(Config::from_json("{\"name\":\"x\"}").is_err());
     }

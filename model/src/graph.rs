@@ -72,6 +72,8 @@ pub trait Graph {
     fn sub(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
     fn mul(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
     fn div(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
+    /// Element-wise square root.
+    fn sqrt(&mut self, x: &Self::T) -> GResult<Self::T>;
     /// Batched matrix product over the last two axes; both operands have the same rank.
     fn matmul(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
     fn softmax_last(&mut self, x: &Self::T) -> GResult<Self::T>;
@@ -100,7 +102,13 @@ pub trait Graph {
     /// A whole transformer block in one piece, attending over axis `seq_axis` of `x` (the
     /// block's other axes are per token), where the target has a fused form of it; `None` (the
     /// default) makes the caller compose the block from the operations here.
-    fn fused_block(&mut self, _block: &crate::lifter::Block, _x: &Self::T, _bias: Option<&Self::T>, _seq_axis: usize) -> GResult<Option<Self::T>> {
+    fn fused_block(
+        &mut self,
+        _block: &crate::lifter::Block,
+        _x: &Self::T,
+        _bias: Option<&Self::T>,
+        _seq_axis: usize,
+    ) -> GResult<Option<Self::T>> {
         Ok(None)
     }
 
@@ -154,7 +162,7 @@ pub fn scaled_dot_product_attention<G: Graph>(
     }
     let weights = g.softmax_last(&scores)?;
     let out = g.matmul(&weights, &vh)?; // [..., H, S, dh]
-    // [..., H, S, dh] -> [..., S, H, dh] -> [..., S, D]
+                                        // [..., H, S, dh] -> [..., S, H, dh] -> [..., S, D]
     let out = g.transpose(&out, &perm)?; // the swap of H and S is its own inverse
     let mut merge: Vec<Dim> = vec![Dim::Keep; r - 1];
     merge.push(Dim::Fixed(dim));

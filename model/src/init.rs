@@ -135,7 +135,8 @@ mod tests {
         let a = Lifter::random(&tiny(), 3, &dev).unwrap();
         let b = Lifter::random(&tiny(), 3, &dev).unwrap();
         let c = Lifter::random(&tiny(), 4, &dev).unwrap();
-        let flat = |l: &Lifter| -> Vec<f32> { l.params().iter().flat_map(|p| p.value.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect() };
+        let flat =
+            |l: &Lifter| -> Vec<f32> { l.params().iter().flat_map(|p| p.value.flatten_all().unwrap().to_vec1::<f32>().unwrap()).collect() };
         assert_eq!(flat(&a), flat(&b));
         assert_ne!(flat(&a), flat(&c));
     }

@@ -29,11 +29,7 @@ fn linear(vb: &VarBuilder, inp: usize, out: usize) -> Result<LinearParams> {
 }
 
 fn layer_norm(vb: &VarBuilder, dim: usize, eps: f64) -> Result<LayerNormParams> {
-    Ok(LayerNormParams {
-        gamma: param(vb, &[dim], "weight", Init::Const(1.0))?,
-        beta: param(vb, &[dim], "bias", Init::Const(0.0))?,
-        eps,
-    })
+    Ok(LayerNormParams { gamma: param(vb, &[dim], "weight", Init::Const(1.0))?, beta: param(vb, &[dim], "bias", Init::Const(0.0))?, eps })
 }
 
 /// Two-layer MLP with exact GELU.
@@ -46,7 +42,11 @@ pub struct Mlp {
 
 impl Mlp {
     pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
-        Ok(Mlp { fc1: linear(&vb.pp("fc1"), cfg.dim, cfg.mlp_hidden())?, fc2: linear(&vb.pp("fc2"), cfg.mlp_hidden(), cfg.dim)?, dropout: cfg.dropout })
+        Ok(Mlp {
+            fc1: linear(&vb.pp("fc1"), cfg.dim, cfg.mlp_hidden())?,
+            fc2: linear(&vb.pp("fc2"), cfg.mlp_hidden(), cfg.dim)?,
+            dropout: cfg.dropout,
+        })
     }
 
     pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T) -> GResult<G::T> {
@@ -120,8 +120,22 @@ impl Block {
         let a = &self.attn;
         BlockParts {
             params: [
-                &self.norm1.gamma, &self.norm1.beta, &a.q.weight, &a.q.bias, &a.k.weight, &a.k.bias, &a.v.weight, &a.v.bias, &a.out.weight, &a.out.bias,
-                &self.norm2.gamma, &self.norm2.beta, &self.mlp.fc1.weight, &self.mlp.fc1.bias, &self.mlp.fc2.weight, &self.mlp.fc2.bias,
+                &self.norm1.gamma,
+                &self.norm1.beta,
+                &a.q.weight,
+                &a.q.bias,
+                &a.k.weight,
+                &a.k.bias,
+                &a.v.weight,
+                &a.v.bias,
+                &a.out.weight,
+                &a.out.bias,
+                &self.norm2.gamma,
+                &self.norm2.beta,
+                &self.mlp.fc1.weight,
+                &self.mlp.fc1.bias,
+                &self.mlp.fc2.weight,
+                &self.mlp.fc2.bias,
             ],
             dim: a.dim,
             hidden: self.mlp.fc1.bias.value.elem_count(),
@@ -270,7 +284,7 @@ impl Lifter {
         let randn = Init::Randn { mean: 0.0, stdev: INIT_STD };
         Ok(Lifter {
             cfg: cfg.clone(),
-            embed: linear(&vb.pp("embed"), 2, d)?,
+            embed: linear(&vb.pp("embed"), cfg.input_features(), d)?,
             mask_token: param(&vb, &[d], "mask_token", randn)?,
             spatial_pos: param(&vb, &[k, d], "spatial_pos", randn)?,
             temporal_pos: param(&vb, &[cfg.t_max, d], "temporal_pos", randn)?,
@@ -342,11 +356,29 @@ impl Lifter {
         let sy = g.sub(&sy, &aspect)?;
         let screen = g.concat(&[&sx, &sy], 4)?;
 
-        // Tokens [B, T, N, K, D]; masked keypoints become the mask token.
-        let emb = g.linear(&screen, &self.embed)?;
         let threshold = g.scalar(self.cfg.mask_threshold)?;
         let valid = g.greater_equal(&inp.confidence, &threshold)?; // [B, T, N, K] bool
         let valid5 = g.reshape(&valid, &[keep, keep, keep, keep, one])?; // [B, T, N, K, 1]
+        let valid_f = g.to_f32(&valid)?;
+        let valid5f = g.reshape(&valid_f, &[keep, keep, keep, keep, one])?; // [B, T, N, K, 1]
+                                                                            // Masked keypoints are zeroed first: their coordinates may be anything finite, and
+                                                                            // nothing computed from them may overflow (0 * inf is NaN).
+        let zero = g.scalar(0.0)?;
+        let screen = g.select(&valid5, &screen, &zero)?;
+        // The mean of the person's valid keypoints in each frame, 0 for an empty slot.
+        let sum_xy = g.reduce_sum(&screen, 3)?; // [B, T, N, 1, 2]
+        let count = g.reduce_sum(&valid5f, 3)?; // [B, T, N, 1, 1]
+        let has_any = g.greater_equal(&count, &one_c)?;
+        let count = g.select(&has_any, &count, &one_c)?;
+        let mean_xy = g.div(&sum_xy, &count)?; // [B, T, N, 1, 2]
+        let person = self.cfg.person_norm.then(|| self.person_frame(g, &screen, &valid5f, &mean_xy, &count, &has_any)).transpose()?;
+
+        // Tokens [B, T, N, K, D]; masked keypoints become the mask token.
+        let features = match &person {
+            Some(p) => p.features.clone(),
+            None => screen.clone(),
+        };
+        let emb = g.linear(&features, &self.embed)?;
         let mask_token = g.param(&self.mask_token)?; // [D]
         let x = g.select(&valid5, &emb, &mask_token)?;
         let spatial = g.param(&self.spatial_pos)?; // [K, D]
@@ -359,12 +391,11 @@ impl Lifter {
 
         // IPST key-padding bias: a person slot with no valid keypoint in a frame is empty there
         // and no token attends to it. [B, T, N, K] -> [B, T, 1, 1, N*K]
-        let valid_f = g.to_f32(&valid)?;
-        let person = g.reduce_max_last(&valid_f)?; // [B, T, N, 1]
-        let person = g.expand_like(&person, &valid_f)?; // [B, T, N, K]
-        let person = g.sub(&person, &one_c)?; // 0 valid, -1 empty
+        let present = g.reduce_max_last(&valid_f)?; // [B, T, N, 1]
+        let present = g.expand_like(&present, &valid_f)?; // [B, T, N, K]
+        let present = g.sub(&present, &one_c)?; // 0 valid, -1 empty
         let big = g.scalar(-MASKED_SCORE)?;
-        let bias = g.mul(&person, &big)?;
+        let bias = g.mul(&present, &big)?;
         let bias = g.reshape(&bias, &[keep, keep, one, one, Dim::Infer])?;
 
         for layer in &self.layers {
@@ -376,22 +407,27 @@ impl Lifter {
         let h = g.linear(&h, &self.head)?;
         let joint_bias = g.param(&self.joint_bias)?; // [K, 3]
         let h = g.add(&h, &joint_bias)?;
-        // The root's raw output is the head's correction to a prior: the screen position of the
-        // mean of the person's valid keypoints in that frame, and depth / focal = the config's
-        // root_depth_prior. Raw keeps its meaning (screen x, screen y, depth / focal); the network
-        // only has to learn the difference.
-        let valid5f = g.reshape(&valid_f, &[keep, keep, keep, keep, one])?; // [B, T, N, K, 1]
-        let weighted = g.mul(&screen, &valid5f)?; // [B, T, N, K, 2]
-        let sum_xy = g.reduce_sum(&weighted, 3)?; // [B, T, N, 1, 2]
-        let count = g.reduce_sum(&valid5f, 3)?; // [B, T, N, 1, 1]
-        let has_any = g.greater_equal(&count, &one_c)?;
-        let count = g.select(&has_any, &count, &one_c)?;
-        let mean_xy = g.div(&sum_xy, &count)?; // 0 for an empty slot
+        // The root's raw output is the head's correction to a prior. Raw keeps its meaning
+        // (screen x, screen y, depth / focal); the network only has to learn the difference.
         let h_root = g.slice(&h, 3, 0, 1)?; // [B, T, N, 1, 3]
         let (hx, hz) = (g.slice(&h_root, 4, 0, 2)?, g.slice(&h_root, 4, 2, 3)?);
-        let root_xy = g.add(&hx, &mean_xy)?;
-        let prior = g.scalar(self.cfg.root_depth_prior)?;
-        let root_z = g.add(&hz, &prior)?;
+        let (root_xy, root_z) = match &person {
+            // Position: the keypoints' mean plus a correction in units of the person's 2D size.
+            // Depth: a metric size over the 2D size (depth / focal = R / size for a person of RMS
+            // spread R), the network correcting the typical R.
+            Some(p) => {
+                let dxy = g.mul(&hx, &p.size)?;
+                let root_xy = g.add(&mean_xy, &dxy)?;
+                let prior = g.scalar(self.cfg.root_size_prior)?;
+                let metric = g.add(&hz, &prior)?;
+                (root_xy, g.div(&metric, &p.size)?)
+            }
+            // The mean of the valid keypoints, and the config's root_depth_prior.
+            None => {
+                let prior = g.scalar(self.cfg.root_depth_prior)?;
+                (g.add(&hx, &mean_xy)?, g.add(&hz, &prior)?)
+            }
+        };
         let root_raw = g.concat(&[&root_xy, &root_z], 4)?;
         let rest_raw = g.slice(&h, 3, 1, k)?;
         let raw = g.concat(&[&root_raw, &rest_raw], 3)?;
@@ -412,11 +448,74 @@ impl Lifter {
         let ym = g.mul(&dv, &z)?;
         let ym = g.div(&ym, &fy)?;
         let root_cam = g.concat(&[&xm, &ym, &z], 4)?; // [B, T, N, 1, 3]
-        // Other joints: root + metric offset.
+                                                      // Other joints: root + metric offset.
         let offsets = g.slice(&raw, 3, 1, k)?; // [B, T, N, K-1, 3]
         let others = g.add(&offsets, &root_cam)?;
         let joints_cam = g.concat(&[&root_cam, &others], 3)?;
         Ok(LifterOutputs { joints_cam, raw })
+    }
+}
+
+/// A person's 2D frame of reference, for `person_norm` inputs.
+struct PersonFrame<T> {
+    /// [B, T, N, K, 5]: normalised x, y; screen centre x, y; 2D size x SIZE_FEATURE_SCALE.
+    features: T,
+    /// [B, 1, N, 1, 1]: the person's 2D size in screen units over the clip (1 for an empty slot).
+    size: T,
+}
+
+/// Keeps the size feature near 1 (people span about 0.02 to 0.3 screen units of RMS spread).
+const SIZE_FEATURE_SCALE: f32 = 10.0;
+/// Added to the 2D variance (screen units squared) before the square root: a person whose valid
+/// keypoints coincide still has a size (1e-3, a pixel or two).
+const SIZE_EPS: f32 = 1e-6;
+
+impl Lifter {
+    /// screen: [B, T, N, K, 2] with masked keypoints zeroed; valid5f: [B, T, N, K, 1];
+    /// mean_xy: [B, T, N, 1, 2]; count: [B, T, N, 1, 1] valid keypoints (at least 1);
+    /// has_any: [B, T, N, 1, 1] whether the slot holds the person in that frame.
+    fn person_frame<G: Graph>(
+        &self,
+        g: &mut G,
+        screen: &G::T,
+        valid5f: &G::T,
+        mean_xy: &G::T,
+        count: &G::T,
+        has_any: &G::T,
+    ) -> GResult<PersonFrame<G::T>> {
+        let one = g.scalar(1.0)?;
+        // Per frame: RMS distance of the valid keypoints from their mean. [B, T, N, 1, 1]
+        let centred = g.sub(screen, mean_xy)?; // [B, T, N, K, 2]
+        let centred = g.mul(&centred, valid5f)?;
+        let sq = g.mul(&centred, &centred)?;
+        let sq = g.reduce_sum(&sq, 4)?; // [B, T, N, K, 1]
+        let var = g.reduce_sum(&sq, 3)?; // [B, T, N, 1, 1]
+        let var = g.div(&var, count)?;
+        let eps = g.scalar(SIZE_EPS)?;
+        let var = g.add(&var, &eps)?;
+        let size_t = g.sqrt(&var)?;
+        // Over the clip: the mean over the frames where the person is seen, so one dropped
+        // wrist does not rescale the whole pose. [B, 1, N, 1, 1]
+        let seen = g.to_f32(has_any)?;
+        let size_t = g.mul(&size_t, &seen)?;
+        let size_sum = g.reduce_sum(&size_t, 1)?;
+        let frames = g.reduce_sum(&seen, 1)?;
+        let any_frame = g.greater_equal(&frames, &one)?;
+        let frames = g.select(&any_frame, &frames, &one)?;
+        let size = g.div(&size_sum, &frames)?;
+        let size = g.select(&any_frame, &size, &one)?;
+        let rel = g.div(&centred, &size)?; // [B, T, N, K, 2]; 0 where masked
+                                           // Broadcast by adding to zeros of the token shape, not by Expand: tract 0.23's
+                                           // declutter pass fails on a MatMul over a Concat that has an Expand among its inputs.
+        let zero = g.scalar(0.0)?;
+        let zeros2 = g.mul(&rel, &zero)?; // [B, T, N, K, 2]
+        let centre = g.add(&zeros2, mean_xy)?; // [B, T, N, K, 2]
+        let scale = g.scalar(SIZE_FEATURE_SCALE)?;
+        let size_feature = g.mul(&size, &scale)?;
+        let zeros1 = g.mul(valid5f, &zero)?; // [B, T, N, K, 1]
+        let size_feature = g.add(&zeros1, &size_feature)?; // [B, T, N, K, 1]
+        let features = g.concat(&[&rel, &centre, &size_feature], 4)?;
+        Ok(PersonFrame { features, size })
     }
 }
 

@@ -1,6 +1,6 @@
 //! Training pieces: batches from augmented clips, AdamW with saveable state, and one step.
 
-use crate::loss::pose_loss;
+use crate::loss::{decoupled_loss, pose_loss};
 use crate::{CandleGraph, Config, Lifter, LifterInputs, Result};
 use candle_core::{DType, Device, Tensor, Var};
 use potr3d_augment::Clip;
@@ -170,8 +170,9 @@ pub struct StepOptions {
     pub root_weight: f64,
     /// Clip the global gradient norm to this (0: no clipping).
     pub clip: f64,
-    /// Weight of the root-relative MPJPE term.
+    /// Weight of the root-relative MPJPE term (absolute loss).
     pub rel_weight: f64,
+    pub loss: crate::trainer::LossKind,
 }
 
 /// One training step with the reference candle executor (dropout masks from `rng`).
@@ -182,11 +183,20 @@ pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, 
 
 /// One training step on any candle-backed executor `g` (the reference one or a fused one):
 /// forward, loss, backward, gradient-norm clipping, AdamW update.
-pub fn train_step_with<G: crate::Graph<T = Tensor>>(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, g: &mut G, o: StepOptions) -> Result<StepStats> {
-    let StepOptions { lr, lambda, root_weight, clip, rel_weight } = o;
+pub fn train_step_with<G: crate::Graph<T = Tensor>>(
+    model: &TrainableLifter,
+    opt: &mut AdamW,
+    batch: &TrainBatch,
+    g: &mut G,
+    o: StepOptions,
+) -> Result<StepStats> {
+    let StepOptions { lr, lambda, root_weight, clip, rel_weight, loss } = o;
     let t0 = std::time::Instant::now();
     let out = model.lifter.forward(g, &batch.inputs)?;
-    let (loss, p, v) = pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight, rel_weight)?;
+    let (loss, p, v) = match loss {
+        crate::trainer::LossKind::Absolute => pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight, rel_weight)?,
+        crate::trainer::LossKind::Decoupled => decoupled_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight)?,
+    };
     let t1 = std::time::Instant::now();
     let grads = loss.backward()?;
     let t2 = std::time::Instant::now();

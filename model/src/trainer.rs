@@ -10,7 +10,7 @@
 //! checkpoint continues exactly as if it had never stopped.
 
 use crate::train::{train_step_with, AdamW, AdamWConfig, StepOptions, StepStats, TrainBatch, TrainableLifter};
-use crate::{CandleGraph, Config, Lifter, ModelError, Result};
+use crate::{CandleGraph, Config, Lifter, LifterInputs, ModelError, Result};
 use candle_core::{Device, Tensor};
 use potr3d_augment::{AugmentConfig, Generator, Sequence};
 use potr3d_core::formats::write_atomic;
@@ -43,6 +43,12 @@ pub struct TrainConfig {
     pub rel_weight: f64,
     /// Clip the global gradient norm to this (0: off).
     pub clip: f64,
+    /// Which loss (absent in configs made before it existed: the absolute one).
+    #[serde(default)]
+    pub loss: LossKind,
+    /// Which validation figure chooses `best.safetensors` (absent: the absolute MPJPE).
+    #[serde(default)]
+    pub best_by: BestBy,
     /// Share of motion files held out for validation (whole files, never frames of a training clip).
     pub val_fraction: f64,
     pub val_clips: usize,
@@ -56,6 +62,38 @@ pub struct TrainConfig {
 
 fn default_rel_weight() -> f64 {
     1.0
+}
+
+/// The training loss.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LossKind {
+    /// MPJPE + lambda MPJVE in camera space (root-weighted) + rel_weight root-relative MPJPE.
+    #[default]
+    Absolute,
+    /// `loss::decoupled_loss`: the pose and the root as separate terms (rel_weight unused).
+    Decoupled,
+}
+
+/// The validation figure the best checkpoint is chosen by (lower is better).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BestBy {
+    /// MPJPE in camera space: improves with the root while the pose may collapse.
+    #[default]
+    MpjpeAbs,
+    /// Root-relative MPJPE plus PA-MPJPE: the pose itself.
+    Pose,
+}
+
+impl BestBy {
+    /// The figure (mm) to minimise.
+    pub fn value(self, m: &Metrics) -> f64 {
+        match self {
+            BestBy::MpjpeAbs => m.mpjpe_abs_mm,
+            BestBy::Pose => m.mpjpe_rel_mm + m.pa_mpjpe_mm,
+        }
+    }
 }
 
 impl Default for TrainConfig {
@@ -74,6 +112,8 @@ impl Default for TrainConfig {
             root_weight: 1.0,
             rel_weight: default_rel_weight(),
             clip: 1.0,
+            loss: LossKind::Decoupled,
+            best_by: BestBy::Pose,
             val_fraction: 0.1,
             val_clips: 128,
             val_every: 500,
@@ -91,7 +131,8 @@ impl TrainConfig {
         if self.batch == 0 || self.steps == 0 || self.val_every == 0 || self.checkpoint_every == 0 {
             return bad("batch, steps, val_every and checkpoint_every must be positive");
         }
-        if !(self.lr > 0.0 && self.lr < 1.0) || !(0.0..=1.0).contains(&self.min_lr_ratio) || self.weight_decay < 0.0 {
+        let lr_ok = self.lr > 0.0 && self.lr < 1.0; // false for NaN too
+        if !lr_ok || !(0.0..=1.0).contains(&self.min_lr_ratio) || self.weight_decay < 0.0 {
             return bad("lr in (0, 1), min_lr_ratio in [0, 1], weight_decay >= 0");
         }
         if !(0.0 < self.val_fraction && self.val_fraction < 1.0) || self.val_clips == 0 {
@@ -128,8 +169,73 @@ pub fn split_motions(motions: Vec<Sequence>, val_fraction: f64) -> (Vec<Sequence
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum LogLine {
-    Step { step: u64, loss: f64, mpjpe_mm: f64, mpjve_mm: f64, lr: f64, grad_norm: f64, step_s: f64 },
-    Val { step: u64, val: Metrics },
+    Step {
+        step: u64,
+        loss: f64,
+        mpjpe_mm: f64,
+        mpjve_mm: f64,
+        lr: f64,
+        grad_norm: f64,
+        step_s: f64,
+    },
+    Val {
+        step: u64,
+        val: Metrics,
+        /// How much of the input reaches the output (absent in logs made before it existed).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        probe: Option<Probe>,
+    },
+}
+
+/// The input-sensitivity probe logged at each validation: on the first validation clips, every
+/// visible left wrist (joint 11) in the middle frame moved right by a quarter of its person's
+/// 2D height (about 0.4 m). A model that reads the pose moves the predicted wrist by about
+/// that much and the other joints far less; the collapsed models moved it 1 to 2 mm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Probe {
+    /// Mean root-relative motion of the moved wrist (mm).
+    pub wrist_mm: f64,
+    /// Mean over the other joints of their root-relative motion (mm).
+    pub others_mm: f64,
+    /// Persons probed.
+    pub persons: usize,
+}
+
+/// Runs the [`Probe`] on `clips` (one batch).
+pub fn sensitivity_probe(lifter: &Lifter, clips: &[potr3d_augment::Clip], device: &Device) -> Result<Probe> {
+    const WRIST: usize = 11;
+    let k = potr3d_augment::K;
+    let b = TrainBatch::from_clips(clips, lifter.cfg.mask_threshold, device)?;
+    let mut kp: Vec<f32> = b.inputs.keypoints.flatten_all()?.to_vec1()?;
+    let mut probed = vec![];
+    for (ci, c) in clips.iter().enumerate() {
+        let t = c.t / 2;
+        for n in 0..c.persons {
+            let y = |j: usize| c.keypoint(t, n, j)[1];
+            let height = y(3).max(y(6)) - y(8);
+            if c.confidence[c.index_of(t, n, WRIST)] < lifter.cfg.mask_threshold || !(height > 0.0) {
+                continue;
+            }
+            kp[(((ci * c.t + t) * c.n + n) * k + WRIST) * 2] += 0.25 * height;
+            probed.push((ci, t, n, c.t, c.n));
+        }
+    }
+    let moved = LifterInputs { keypoints: Tensor::from_vec(kp, b.inputs.keypoints.dims(), device)?, ..b.inputs.clone() };
+    let run = |i: &LifterInputs<Tensor>| -> Result<Vec<f32>> {
+        Ok(lifter.forward(&mut CandleGraph::inference(device), i)?.joints_cam.flatten_all()?.to_vec1()?)
+    };
+    let (a, m) = (run(&b.inputs)?, run(&moved)?);
+    let (mut wrist, mut others) = (0f64, 0f64);
+    for &(ci, t, n, ct, cn) in &probed {
+        let base = ((ci * ct + t) * cn + n) * k * 3;
+        let d = |j: usize| -> f64 {
+            (0..3).map(|x| (((a[base + j * 3 + x] - a[base + x]) - (m[base + j * 3 + x] - m[base + x])) as f64).powi(2)).sum::<f64>().sqrt()
+        };
+        wrist += d(WRIST);
+        others += (1..k).filter(|&j| j != WRIST).map(d).sum::<f64>() / (k - 2) as f64;
+    }
+    let n = probed.len().max(1) as f64;
+    Ok(Probe { wrist_mm: 1e3 * wrist / n, others_mm: 1e3 * others / n, persons: probed.len() })
 }
 
 const CKPT: &str = "last.ckpt.safetensors";
@@ -161,17 +267,21 @@ impl Trainer {
         }
         let aug = cfg.augment();
         let train = Generator::new(aug.clone(), train_m, cfg.seed).map_err(|e| ModelError::Config(e.to_string()))?;
-        let val = Generator::new(aug, val_m, cfg.seed ^ 0x5eed_0f_a1).map_err(|e| ModelError::Config(e.to_string()))?;
+        let val = Generator::new(aug, val_m, cfg.seed ^ 0x5eed0fa1).map_err(|e| ModelError::Config(e.to_string()))?;
         let ckpt = dir.join(CKPT);
         let cfg_path = dir.join("train.json");
         if ckpt.exists() && !resume {
             return Err(file_err(&ckpt, "a run already exists here: pass --resume to continue it, or choose another --out".into()));
         }
         let mut t = if resume && ckpt.exists() {
-            let stored: TrainConfig = serde_json::from_slice(&std::fs::read(&cfg_path).map_err(|e| file_err(&cfg_path, format!("cannot read: {e}")))?)
-                .map_err(|e| file_err(&cfg_path, e.to_string()))?;
+            let stored: TrainConfig =
+                serde_json::from_slice(&std::fs::read(&cfg_path).map_err(|e| file_err(&cfg_path, format!("cannot read: {e}")))?)
+                    .map_err(|e| file_err(&cfg_path, e.to_string()))?;
             if (TrainConfig { steps: cfg.steps, ..stored.clone() }) != cfg {
-                return Err(file_err(&cfg_path, "the stored training config differs from the one given (only steps may change on resume)".into()));
+                return Err(file_err(
+                    &cfg_path,
+                    "the stored training config differs from the one given (only steps may change on resume)".into(),
+                ));
             }
             let t = Self::load_checkpoint(cfg.clone(), &ckpt, train, val, device)?;
             recover_run_folder(dir, t.step)?;
@@ -183,7 +293,8 @@ impl Trainer {
             Trainer { cfg: cfg.clone(), dir: dir.to_path_buf(), model, opt, step: 0, best_val_mm: f64::INFINITY, train, val, device }
         };
         t.dir = dir.to_path_buf();
-        write_atomic(&cfg_path, &serde_json::to_vec_pretty(&cfg).expect("config serialises")).map_err(|e| file_err(&cfg_path, e.to_string()))?;
+        write_atomic(&cfg_path, &serde_json::to_vec_pretty(&cfg).expect("config serialises"))
+            .map_err(|e| file_err(&cfg_path, e.to_string()))?;
         Ok(t)
     }
 
@@ -242,9 +353,19 @@ impl Trainer {
 
     /// Runs one training step (the next one).
     pub fn train_one(&mut self) -> Result<StepStats> {
-        let clips = self.train.clips(self.step * self.cfg.batch as u64, self.cfg.batch, self.cfg.threads).map_err(|e| ModelError::Config(e.to_string()))?;
+        let clips = self
+            .train
+            .clips(self.step * self.cfg.batch as u64, self.cfg.batch, self.cfg.threads)
+            .map_err(|e| ModelError::Config(e.to_string()))?;
         let batch = TrainBatch::from_clips(&clips, self.cfg.model.mask_threshold, &self.device)?;
-        let o = StepOptions { lr: self.cfg.lr_at(self.step), lambda: self.cfg.lambda, root_weight: self.cfg.root_weight, clip: self.cfg.clip, rel_weight: self.cfg.rel_weight };
+        let o = StepOptions {
+            lr: self.cfg.lr_at(self.step),
+            lambda: self.cfg.lambda,
+            root_weight: self.cfg.root_weight,
+            clip: self.cfg.clip,
+            rel_weight: self.cfg.rel_weight,
+            loss: self.cfg.loss,
+        };
         let rng = self.step_graph_rng(self.step);
         let stats = if self.cfg.fused {
             let mut g = crate::fast_graph_training(&self.device, rng);
@@ -257,9 +378,13 @@ impl Trainer {
         Ok(stats)
     }
 
-    /// Metrics on the fixed validation clips (dropout off).
-    pub fn validate(&self) -> Result<Metrics> {
-        evaluate_clips(&self.model.lifter, &self.val.clips(0, self.cfg.val_clips, self.cfg.threads).map_err(|e| ModelError::Config(e.to_string()))?, &self.device, 16).map(|(all, _)| all)
+    /// Metrics on the fixed validation clips (dropout off), and the input-sensitivity probe on
+    /// the first 16 of them.
+    pub fn validate(&self) -> Result<(Metrics, Probe)> {
+        let clips = self.val.clips(0, self.cfg.val_clips, self.cfg.threads).map_err(|e| ModelError::Config(e.to_string()))?;
+        let (all, _) = evaluate_clips(&self.model.lifter, &clips, &self.device, 16)?;
+        let probe = sensitivity_probe(&self.model.lifter, &clips[..clips.len().min(16)], &self.device)?;
+        Ok((all, probe))
     }
 
     /// Saves the current weights as the best model.
@@ -330,7 +455,9 @@ pub fn evaluate_clips(lifter: &Lifter, clips: &[potr3d_augment::Clip], device: &
                 let tr: Vec<Vec<[f32; 3]>> = (0..t).map(|ti| (0..k).map(|j| c.joint(ti, ni, j)).collect()).collect();
                 let present: Vec<bool> = (0..t).map(|ti| mask[(ci * t + ti) * n + ni] > 0.0).collect();
                 accumulate(&mut all, &p, &tr, &present, &|_, _| true);
-                accumulate(&mut occ, &p, &tr, &present, &|ti, j| c.visibility[c.index_of(ti, ni, j)] != potr3d_augment::Visibility::Visible);
+                accumulate(&mut occ, &p, &tr, &present, &|ti, j| {
+                    c.visibility[c.index_of(ti, ni, j)] != potr3d_augment::Visibility::Visible
+                });
             }
         }
     }

@@ -14,6 +14,7 @@
 //!   random coordinates per input): `FD_TOL` = 1e-4 (relative to the largest gradient entry);
 //! - the whole model: outputs `MODEL_FWD_TOL` = 1e-5, every parameter's gradient after one
 //!   training step's forward `MODEL_GRAD_TOL` = 1e-5.
+//!
 //! A negative control passes when its error exceeds the tolerance by at least 10x.
 //!
 //! The fused transformer block (`fast::block`, one op for LN, attention, MLP, residuals and
@@ -136,7 +137,16 @@ fn check_op(fast: OpFn, reference: OpFn, exact: F64Fn, inputs: &[Tensor], n_grad
 /// paths give rounding noise there, so their errors are measured against the largest gradient
 /// entry over all inputs instead of their own; the reference's noise must be below 1e-5 of it.
 #[allow(clippy::too_many_arguments)]
-fn check_op_with_zero_grads(fast: OpFn, reference: OpFn, exact: F64Fn, inputs: &[Tensor], n_grad: usize, scales: &[f64], zero_grads: &[usize], seed: u64) -> Report {
+fn check_op_with_zero_grads(
+    fast: OpFn,
+    reference: OpFn,
+    exact: F64Fn,
+    inputs: &[Tensor],
+    n_grad: usize,
+    scales: &[f64],
+    zero_grads: &[usize],
+    seed: u64,
+) -> Report {
     let mut rng = Rng::new(seed);
     let probe = {
         let y = reference(inputs).unwrap();
@@ -155,7 +165,11 @@ fn check_op_with_zero_grads(fast: OpFn, reference: OpFn, exact: F64Fn, inputs: &
             if !zero_grads.contains(&i) {
                 return rel_err_t(a, b);
             }
-            assert!(amax(b) <= 1e-5 * global_r, "input {i}: the reference gradient is not zero ({:.3e} of the largest)", amax(b) / global_r);
+            assert!(
+                amax(b) <= 1e-5 * global_r,
+                "input {i}: the reference gradient is not zero ({:.3e} of the largest)",
+                amax(b) / global_r
+            );
             let d = values(a).iter().zip(values(b)).map(|(x, y)| (*x as f64 - y as f64).abs()).fold(0.0, f64::max);
             d / global_r
         })
@@ -215,7 +229,13 @@ fn gelu64(x: &[f64]) -> Vec<f64> {
 /// Attention on [outer, H, S, dh] (heads first) or [outer, S, H * dh] (packed); `bias` is the
 /// full [outer, H, S, S] bias or empty.
 fn attn64(q: &[f64], k: &[f64], v: &[f64], bias: &[f64], outer: usize, heads: usize, s: usize, dh: usize, packed: bool) -> Vec<f64> {
-    let at = |b: usize, h: usize, i: usize, d: usize| if packed { ((b * s + i) * heads + h) * dh + d } else { ((b * heads + h) * s + i) * dh + d };
+    let at = |b: usize, h: usize, i: usize, d: usize| {
+        if packed {
+            ((b * s + i) * heads + h) * dh + d
+        } else {
+            ((b * heads + h) * s + i) * dh + d
+        }
+    };
     let scale = 1.0 / (dh as f64).sqrt();
     let mut out = vec![0.0; q.len()];
     for b in 0..outer {
@@ -243,7 +263,11 @@ fn attn64(q: &[f64], k: &[f64], v: &[f64], bias: &[f64], outer: usize, heads: us
 // LayerNorm
 
 fn ln_params(gamma: &Tensor, beta: &Tensor) -> LayerNormParams {
-    LayerNormParams { gamma: Param { name: "g".into(), value: gamma.clone() }, beta: Param { name: "b".into(), value: beta.clone() }, eps: 1e-5 }
+    LayerNormParams {
+        gamma: Param { name: "g".into(), value: gamma.clone() },
+        beta: Param { name: "b".into(), value: beta.clone() },
+        eps: 1e-5,
+    }
 }
 
 fn ln_reference(xs: &[Tensor]) -> Res<Tensor> {
@@ -317,7 +341,8 @@ fn linear64(x: &[f64], w: &[f64], b: &[f64]) -> Vec<f64> {
 }
 
 fn linear_reference(xs: &[Tensor]) -> Res<Tensor> {
-    let p = LinearParams { weight: Param { name: "w".into(), value: xs[1].clone() }, bias: Param { name: "b".into(), value: xs[2].clone() } };
+    let p =
+        LinearParams { weight: Param { name: "w".into(), value: xs[1].clone() }, bias: Param { name: "b".into(), value: xs[2].clone() } };
     CandleGraph::inference(&dev()).linear(&xs[0], &p).map_err(|e| candle_core::Error::Msg(e.to_string()))
 }
 
@@ -339,7 +364,8 @@ fn linear_matches_reference_and_finite_differences() {
         // The model's linear layers: embed 2 -> 64, q/k/v/out 64 -> 64, fc1 64 -> 128,
         // fc2 128 -> 64, head 64 -> 3; and odd sizes (row and column remainders of the tiles).
         for (i, (inp, out)) in [(2usize, 64usize), (64, 64), (64, 128), (128, 64), (64, 3), (24, 40), (8, 8)].into_iter().enumerate() {
-            linear_case(LinearFault::None, portable, &[3, 5, 13], inp, out, 40 + i as u64).assert_ok(&format!("linear ({kernel}) [3,5,13,{inp}] -> {out}"));
+            linear_case(LinearFault::None, portable, &[3, 5, 13], inp, out, 40 + i as u64)
+                .assert_ok(&format!("linear ({kernel}) [3,5,13,{inp}] -> {out}"));
         }
         // Enough rows for the multi-threaded paths.
         linear_case(LinearFault::None, portable, &[16, 27, 15], 64, 128, 49).assert_ok(&format!("linear ({kernel}) [16,27,15,64] -> 128"));
@@ -417,7 +443,9 @@ fn attn_case(fault: AttnFault, portable: bool, heads: usize, s: usize, dh: usize
         Some(b) => values64(&b.broadcast_as(scores.as_slice()).unwrap().contiguous().unwrap()),
         None => vec![],
     };
-    let fast = move |xs: &[Tensor]| attention_with_fault(&xs[0], &xs[1], &xs[2], xs.get(3), if packed { Some(heads) } else { None }, fault, portable);
+    let fast = move |xs: &[Tensor]| {
+        attention_with_fault(&xs[0], &xs[1], &xs[2], xs.get(3), if packed { Some(heads) } else { None }, fault, portable)
+    };
     let reference = move |xs: &[Tensor]| if packed { attn_reference_packed(xs, heads) } else { attn_reference_heads_first(xs) };
     let exact = move |xs: &[Vec<f64>]| attn64(&xs[0], &xs[1], &xs[2], &full_bias, outer, heads, s, dh, packed);
     check_op(&fast, &reference, &exact, &inputs, 3, &[1.5, 1.5, 1.0], seed + 1)
@@ -427,14 +455,20 @@ fn attention_cases(portable: bool) {
     let kernel = if portable { "portable" } else { "default" };
     for (i, &s) in [15usize, 27, 45].iter().enumerate() {
         let seed = 10 + 10 * i as u64 + portable as u64 * 1000;
-        attn_case(AttnFault::None, portable, 4, s, 8, false, BiasKind::None, seed).assert_ok(&format!("attention ({kernel}) heads-first H=4 S={s}"));
-        attn_case(AttnFault::None, portable, 4, s, 8, false, BiasKind::Random, seed + 1).assert_ok(&format!("attention ({kernel}) heads-first H=4 S={s} random bias"));
-        attn_case(AttnFault::None, portable, 8, s, 8, true, BiasKind::None, seed + 2).assert_ok(&format!("attention ({kernel}) packed H=8 S={s}"));
-        attn_case(AttnFault::None, portable, 8, s, 8, true, BiasKind::KeyPadding, seed + 3).assert_ok(&format!("attention ({kernel}) packed H=8 S={s} key padding"));
+        attn_case(AttnFault::None, portable, 4, s, 8, false, BiasKind::None, seed)
+            .assert_ok(&format!("attention ({kernel}) heads-first H=4 S={s}"));
+        attn_case(AttnFault::None, portable, 4, s, 8, false, BiasKind::Random, seed + 1)
+            .assert_ok(&format!("attention ({kernel}) heads-first H=4 S={s} random bias"));
+        attn_case(AttnFault::None, portable, 8, s, 8, true, BiasKind::None, seed + 2)
+            .assert_ok(&format!("attention ({kernel}) packed H=8 S={s}"));
+        attn_case(AttnFault::None, portable, 8, s, 8, true, BiasKind::KeyPadding, seed + 3)
+            .assert_ok(&format!("attention ({kernel}) packed H=8 S={s} key padding"));
     }
     // Other head widths (4 has no AVX2 kernel: always portable).
-    attn_case(AttnFault::None, portable, 2, 27, 16, true, BiasKind::Random, 77).assert_ok(&format!("attention ({kernel}) packed H=2 dh=16 S=27 random bias"));
-    attn_case(AttnFault::None, portable, 4, 9, 4, true, BiasKind::KeyPadding, 78).assert_ok(&format!("attention ({kernel}) packed H=4 dh=4 S=9 key padding"));
+    attn_case(AttnFault::None, portable, 2, 27, 16, true, BiasKind::Random, 77)
+        .assert_ok(&format!("attention ({kernel}) packed H=2 dh=16 S=27 random bias"));
+    attn_case(AttnFault::None, portable, 4, 9, 4, true, BiasKind::KeyPadding, 78)
+        .assert_ok(&format!("attention ({kernel}) packed H=4 dh=4 S=9 key padding"));
 }
 
 #[test]
@@ -451,9 +485,12 @@ fn portable_attention_matches_reference_and_finite_differences() {
 fn attention_negative_controls_are_caught() {
     for portable in [false, true] {
         let kernel = if portable { "portable" } else { "default" };
-        attn_case(AttnFault::TransposedDk, portable, 4, 15, 8, false, BiasKind::None, 90).assert_caught(&format!("attention ({kernel}), transposed dK"));
-        attn_case(AttnFault::TransposedDk, portable, 8, 45, 8, true, BiasKind::KeyPadding, 91).assert_caught(&format!("attention ({kernel}) packed, transposed dK"));
-        attn_case(AttnFault::MissingSoftmaxCorrection, portable, 8, 27, 8, true, BiasKind::None, 92).assert_caught(&format!("attention ({kernel}) packed, softmax backward without -D_i"));
+        attn_case(AttnFault::TransposedDk, portable, 4, 15, 8, false, BiasKind::None, 90)
+            .assert_caught(&format!("attention ({kernel}), transposed dK"));
+        attn_case(AttnFault::TransposedDk, portable, 8, 45, 8, true, BiasKind::KeyPadding, 91)
+            .assert_caught(&format!("attention ({kernel}) packed, transposed dK"));
+        attn_case(AttnFault::MissingSoftmaxCorrection, portable, 8, 27, 8, true, BiasKind::None, 92)
+            .assert_caught(&format!("attention ({kernel}) packed, softmax backward without -D_i"));
     }
 }
 
@@ -608,7 +645,10 @@ impl BlockCase {
         let (to, back) = self.orders();
         let x = xs[0].permute(to)?.contiguous()?;
         let p = &xs[1..17];
-        let lin = |i: usize| LinearParams { weight: Param { name: "w".into(), value: p[i].clone() }, bias: Param { name: "b".into(), value: p[i + 1].clone() } };
+        let lin = |i: usize| LinearParams {
+            weight: Param { name: "w".into(), value: p[i].clone() },
+            bias: Param { name: "b".into(), value: p[i + 1].clone() },
+        };
         let mask = |i: usize| self.masks[i].as_ref().map(|m| Tensor::from_vec(m.clone(), x.dims(), &dev()).unwrap());
         let branch = |h: Tensor, i: usize| -> Res<Tensor> {
             match mask(i) {
@@ -639,7 +679,11 @@ impl BlockCase {
         let (outer, seq, inner) = (self.outer, self.seq, self.inner);
         let x = permute_seq64(&xs[0], outer, seq, inner, d, false);
         let p = &xs[1..17];
-        let masks: Vec<Vec<f64>> = self.masks.iter().map(|m| m.as_ref().map(|m| m.iter().map(|v| *v as f64).collect()).unwrap_or_else(|| vec![1.0; x.len()])).collect();
+        let masks: Vec<Vec<f64>> = self
+            .masks
+            .iter()
+            .map(|m| m.as_ref().map(|m| m.iter().map(|v| *v as f64).collect()).unwrap_or_else(|| vec![1.0; x.len()]))
+            .collect();
         let h1 = ln64(&x, &p[0], &p[1], eps);
         let (q, k, v) = (linear64(&h1, &p[2], &p[3]), linear64(&h1, &p[4], &p[5]), linear64(&h1, &p[6], &p[7]));
         let a = attn64(&q, &k, &v, &self.full_bias, outer * inner, heads, seq, d / heads, true);
@@ -730,7 +774,8 @@ fn block_case(spec: &BlockSpec, fault: BlockFault, seed: u64) -> Option<Report> 
         inputs.push(b);
     }
     let n: usize = dims.iter().product();
-    let masks = if spec.masked { [Some(branch_mask(&mut rng, n, dims[0], 1)), Some(branch_mask(&mut rng, n, dims[0], 0))] } else { [None, None] };
+    let masks =
+        if spec.masked { [Some(branch_mask(&mut rng, n, dims[0], 1)), Some(branch_mask(&mut rng, n, dims[0], 0))] } else { [None, None] };
     let case = BlockCase { shape, dims: dims.to_vec(), seq_axis: spec.seq_axis, outer, seq, inner, masks, full_bias };
     let fast = |xs: &[Tensor]| case.fast(xs, fault);
     let reference = |xs: &[Tensor]| case.reference(xs);
@@ -771,7 +816,10 @@ fn block_negative_controls_are_caught() {
     let ipst = BlockSpec { dims: &[2, 3, 9, 16], seq_axis: 2, hidden: 32, heads: 2, key_padding: true, masked: true };
     for (i, spec) in [spst, sjtt, ipst].iter().enumerate() {
         let seed = 300 + 10 * i as u64;
-        for (fault, what) in [(BlockFault::DropSkipGradient, "dx without the skip connection"), (BlockFault::IgnoreMasks, "branch gradients without the masks")] {
+        for (fault, what) in [
+            (BlockFault::DropSkipGradient, "dx without the skip connection"),
+            (BlockFault::IgnoreMasks, "branch gradients without the masks"),
+        ] {
             if let Some(rep) = block_case(spec, fault, seed) {
                 rep.assert_caught(&format!("{}, {what}", spec.name()));
             }
@@ -815,7 +863,9 @@ mod model {
         // The fused path keeps the reference's exact masking: moving an empty person's
         // keypoints in a frame changes nothing for the other persons in that frame.
         let (t, n, k) = (27, 3, 15);
-        let f = (0..t).find(|&f| (0..k).all(|j| batch.confidence[(f * n + 2) * k + j] == 0.0) && (0..k).any(|j| batch.confidence[(f * n) * k + j] > 0.5));
+        let f = (0..t).find(|&f| {
+            (0..k).all(|j| batch.confidence[(f * n + 2) * k + j] == 0.0) && (0..k).any(|j| batch.confidence[(f * n) * k + j] > 0.5)
+        });
         if let Some(f) = f {
             let mut moved = batch.clone();
             for j in 0..k {
@@ -831,7 +881,9 @@ mod model {
         let motions: Vec<Sequence> = (0..3)
             .map(|i| Sequence {
                 name: format!("walk{i}"),
-                frames: (0..60).map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 1.0, i as f32).map(|q| [q[0], -q[1], -q[2]])).collect(),
+                frames: (0..60)
+                    .map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 1.0, i as f32).map(|q| [q[0], -q[1], -q[2]]))
+                    .collect(),
             })
             .collect();
         let aug = AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, ..AugmentConfig::default() };
@@ -845,9 +897,12 @@ mod model {
         let cfg = Config::default();
         let model = TrainableLifter::new(&Lifter::random(&cfg, 8, &dev()).unwrap(), &dev()).unwrap();
         let b = train_batch(&cfg, 3);
+        // Both losses at once: the absolute one and the decoupled one the trainer uses.
         let grads = |g: &mut dyn FnMut(&LifterInputs<Tensor>) -> potr3d_model::LifterOutputs<Tensor>| {
             let out = g(&b.inputs);
-            let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
+            let (absolute, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
+            let (decoupled, _, _) = potr3d_model::loss::decoupled_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap();
+            let loss = (absolute + decoupled).unwrap();
             (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
         };
         // Both fast paths: whole-block fusion (what the trainer runs) and the per-op fused layers
@@ -895,7 +950,12 @@ mod model {
                 zero.len(),
                 zero
             );
-            assert!(zero.iter().all(|n| n.ends_with("attn.k.bias")), "unexpected zero gradients: {zero:?}");
+            // The SJTT query biases come close too: at initialisation the frames of one joint
+            // carry nearly the same key, so shifting every query moves the scores very little.
+            assert!(
+                zero.iter().all(|n| n.ends_with("attn.k.bias") || n.ends_with("sjtt.attn.q.bias")),
+                "unexpected zero gradients: {zero:?}"
+            );
             assert!(el <= MODEL_FWD_TOL);
             assert!(worst.0 <= MODEL_GRAD_TOL, "{path}: gradient of {} differs by {:.3e}", worst.1, worst.0);
         }
@@ -918,7 +978,14 @@ mod model {
         let paths = std::env::var("POTR3D_BENCH_PATHS").unwrap_or_else(|_| "both".into());
         let cfg = Config::default();
         let batches: Vec<TrainBatch> = (0..2).map(|_| train_batch(&cfg, 16)).collect();
-        let o = StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0 };
+        let o = StepOptions {
+            lr: 1e-4,
+            lambda: 1.0,
+            root_weight: 1.0,
+            clip: 1.0,
+            rel_weight: 1.0,
+            loss: potr3d_model::trainer::LossKind::Absolute,
+        };
         for path in ["reference", "fast"] {
             if paths != "both" && paths != path {
                 continue;
@@ -992,7 +1059,13 @@ fn time_attention() {
         let s = dims[dims.len() - 2];
         let heads_total = dims.iter().product::<usize>() / (s * 8);
         let flops = 4.0 * (heads_total * s * s * 8) as f64;
-        eprintln!("{name}: forward {:.2} ms ({:.1} GFLOP/s), backward op {:.2} ms (threads {})", tf[2] * 1e3, flops / tf[2] * 1e-9, tb[2] * 1e3, fast::par::threads());
+        eprintln!(
+            "{name}: forward {:.2} ms ({:.1} GFLOP/s), backward op {:.2} ms (threads {})",
+            tf[2] * 1e3,
+            flops / tf[2] * 1e-9,
+            tb[2] * 1e3,
+            fast::par::threads()
+        );
     }
 }
 

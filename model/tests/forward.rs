@@ -24,14 +24,24 @@ fn shapes_and_root_decoding_match_the_camera_model() {
     assert!(joints.iter().all(|v| v.is_finite()));
     // Every token: root decodes by the reference camera functions, others are root + offset.
     for b in 0..2 {
-        let intr = Intrinsics { fx: batch.intrinsics[4 * b], fy: batch.intrinsics[4 * b + 1], cx: batch.intrinsics[4 * b + 2], cy: batch.intrinsics[4 * b + 3] };
+        let intr = Intrinsics {
+            fx: batch.intrinsics[4 * b],
+            fy: batch.intrinsics[4 * b + 1],
+            cx: batch.intrinsics[4 * b + 2],
+            cy: batch.intrinsics[4 * b + 3],
+        };
         let image = ImageSize { width: batch.image_size[2 * b], height: batch.image_size[2 * b + 1] };
         for tn in 0..7 * 3 {
             let base = (b * 7 * 3 + tn) * 15 * 3;
             let r = [raw[base], raw[base + 1], raw[base + 2]];
             let root = decode_root(r, &intr, image);
             for i in 0..3 {
-                assert!((joints[base + i] - root[i]).abs() <= 1e-4 * root[i].abs().max(1.0), "root {i}: {} vs {}", joints[base + i], root[i]);
+                assert!(
+                    (joints[base + i] - root[i]).abs() <= 1e-4 * root[i].abs().max(1.0),
+                    "root {i}: {} vs {}",
+                    joints[base + i],
+                    root[i]
+                );
             }
             for j in 1..15 {
                 for i in 0..3 {
@@ -83,7 +93,12 @@ fn masked_keypoints_and_empty_persons_do_not_leak() {
     // Negative control: moving a *valid* keypoint of person 2 does change persons 0 and 1.
     let mut moved = batch.clone();
     let i = (2 * n + 2) * k + 1;
-    assert!(moved.confidence[i] >= cfg.mask_threshold || { moved.confidence[i] = 0.9; true });
+    assert!(
+        moved.confidence[i] >= cfg.mask_threshold || {
+            moved.confidence[i] = 0.9;
+            true
+        }
+    );
     for j in 0..k {
         moved.confidence[(2 * n + 2) * k + j] = 0.9;
     }

@@ -46,7 +46,11 @@ fn every_parameter_receives_a_nonzero_gradient() {
 
     // Negative control: candle_nn's fast LayerNorm (no backward, STACK.md) cuts the graph, and
     // this check sees it.
-    let ln = candle_nn::LayerNorm::new(model.vars[5].1.as_tensor().ones_like().unwrap(), model.vars[5].1.as_tensor().zeros_like().unwrap(), 1e-5);
+    let ln = candle_nn::LayerNorm::new(
+        model.vars[5].1.as_tensor().ones_like().unwrap(),
+        model.vars[5].1.as_tensor().zeros_like().unwrap(),
+        1e-5,
+    );
     let x = candle_core::Var::from_tensor(&candle_core::Tensor::randn(0f32, 1.0, (3, cfg.dim), &dev).unwrap()).unwrap();
     let y = candle_core::Module::forward(&ln, x.as_tensor()).unwrap().sqr().unwrap().sum_all().unwrap();
     let gx = y.backward().unwrap();
@@ -61,10 +65,38 @@ fn a_tiny_model_overfits_one_batch() {
     let mut opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: 3e-3, weight_decay: 0.0, ..Default::default() }).unwrap();
     let b = batch(&cfg, 4);
     let mut rng = Rng::new(5);
-    let first = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0, rel_weight: 1.0 }).unwrap();
+    let first = train_step(
+        &model,
+        &mut opt,
+        &b,
+        &mut rng,
+        StepOptions {
+            lr: 3e-3,
+            lambda: 1.0,
+            root_weight: 1.0,
+            clip: 0.0,
+            rel_weight: 1.0,
+            loss: potr3d_model::trainer::LossKind::Absolute,
+        },
+    )
+    .unwrap();
     let mut last = first;
     for _ in 0..300 {
-        last = train_step(&model, &mut opt, &b, &mut rng, StepOptions { lr: 3e-3, lambda: 1.0, root_weight: 1.0, clip: 0.0, rel_weight: 1.0 }).unwrap();
+        last = train_step(
+            &model,
+            &mut opt,
+            &b,
+            &mut rng,
+            StepOptions {
+                lr: 3e-3,
+                lambda: 1.0,
+                root_weight: 1.0,
+                clip: 0.0,
+                rel_weight: 1.0,
+                loss: potr3d_model::trainer::LossKind::Absolute,
+            },
+        )
+        .unwrap();
     }
     eprintln!("overfit: MPJPE {:.3} m -> {:.3} m", first.mpjpe_m, last.mpjpe_m);
     assert!(last.mpjpe_m < 0.1 * first.mpjpe_m, "{:.3} -> {:.3}", first.mpjpe_m, last.mpjpe_m);

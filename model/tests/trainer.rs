@@ -10,7 +10,9 @@ fn motions() -> Vec<Sequence> {
     (0..40)
         .map(|i| Sequence {
             name: format!("walk_{i:03}.bvh"),
-            frames: (0..30).map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 0.6 + 0.02 * i as f32, i as f32).map(|q| [q[0], -q[1], -q[2]])).collect(),
+            frames: (0..30)
+                .map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 0.6 + 0.02 * i as f32, i as f32).map(|q| [q[0], -q[1], -q[2]]))
+                .collect(),
         })
         .collect()
 }

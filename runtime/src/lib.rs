@@ -12,10 +12,10 @@ pub use lift::{LiftOptions, LiftStream, TooManyPersons};
 use potr3d_core::batch::InputBatch;
 use prost::Message;
 use sha2::{Digest, Sha256};
-use std::path::{Component, Path};
-use tract_onnx::pb;
 use std::collections::HashMap;
+use std::path::{Component, Path};
 use std::sync::{Arc, Mutex};
+use tract_onnx::pb;
 use tract_onnx::prelude::*;
 
 /// The format version this runtime reads (metadata key `potr3d.format_version`).
@@ -69,8 +69,13 @@ const MAX_CACHED_PLANS: usize = 32;
 /// `typed` with B, T, N set to `shape`, optimised into a plan. tract panics become errors.
 fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<TypedRunnableModel>, String> {
     quietly(|| {
-        let subs: HashMap<Symbol, TDim> = ["B", "T", "N"].iter().zip(shape).map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64))).collect();
-        typed.set_symbols(&subs).and_then(|m| m.into_optimized()).and_then(|m| m.into_runnable()).map_err(|e| format!("cannot optimize the graph for shape {shape:?}: {e:#}"))
+        let subs: HashMap<Symbol, TDim> =
+            ["B", "T", "N"].iter().zip(shape).map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64))).collect();
+        typed
+            .set_symbols(&subs)
+            .and_then(|m| m.into_optimized())
+            .and_then(|m| m.into_runnable())
+            .map_err(|e| format!("cannot optimize the graph for shape {shape:?}: {e:#}"))
     })
     .unwrap_or_else(|payload| Err(format!("tract failed while optimizing the graph for shape {shape:?}: {}", panic_text(&payload))))
 }
@@ -87,8 +92,27 @@ const MAX_TENSOR_ELEMENTS: u64 = 1 << 28;
 /// The ops (default domain) that potr3d's exporter emits; a file with any other op was not
 /// made by it and is refused, naming the op.
 const KNOWN_OPS: &[&str] = &[
-    "Add", "Sub", "Mul", "Div", "MatMul", "Reshape", "Transpose", "Slice", "Shape", "Concat", "Expand", "Softmax",
-    "ReduceMax", "ReduceSum", "GreaterOrEqual", "Cast", "Where", "LayerNormalization", "Erf", "Identity",
+    "Add",
+    "Sub",
+    "Mul",
+    "Div",
+    "MatMul",
+    "Reshape",
+    "Transpose",
+    "Slice",
+    "Shape",
+    "Concat",
+    "Expand",
+    "Softmax",
+    "ReduceMax",
+    "ReduceSum",
+    "GreaterOrEqual",
+    "Cast",
+    "Where",
+    "LayerNormalization",
+    "Erf",
+    "Sqrt",
+    "Identity",
 ];
 
 fn meta<'a>(props: &'a [pb::StringStringEntryProto], key: &str) -> Option<&'a str> {
@@ -134,7 +158,12 @@ impl Model {
         });
         let typed = match translated {
             Ok(r) => r.map_err(&bad)?,
-            Err(payload) => return Err(bad(format!("the ONNX translator failed on this graph (corrupted, or not made by potr3d?): {}", panic_text(&payload)))),
+            Err(payload) => {
+                return Err(bad(format!(
+                    "the ONNX translator failed on this graph (corrupted, or not made by potr3d?): {}",
+                    panic_text(&payload)
+                )))
+            }
         };
         // The shape every full clip of a crowded video has; building it here also proves the
         // graph optimises before the model is handed out.
@@ -185,8 +214,13 @@ impl Model {
             }
             for a in &n.attribute {
                 if matches!(a.name.as_str(), "axis" | "axes" | "perm") {
-                    if let Some(v) = std::iter::once(a.i).chain(a.ints.iter().copied()).find(|v| !(-(MAX_RANK as i64)..MAX_RANK as i64).contains(v)) {
-                        return Err(format!("node {} ({}) has attribute {} = {v}, outside the ranks potr3d exports", n.name, n.op_type, a.name));
+                    if let Some(v) =
+                        std::iter::once(a.i).chain(a.ints.iter().copied()).find(|v| !(-(MAX_RANK as i64)..MAX_RANK as i64).contains(v))
+                    {
+                        return Err(format!(
+                            "node {} ({}) has attribute {} = {v}, outside the ranks potr3d exports",
+                            n.name, n.op_type, a.name
+                        ));
                     }
                 }
                 // A repeated axis (fuzzing found `perm` [0, 0, 3, 2, 4]) sends tract into a
@@ -196,11 +230,20 @@ impl Model {
                 let repeated = sorted.windows(2).any(|w| w[0] == w[1]);
                 let not_permutation = a.name == "perm" && sorted.iter().enumerate().any(|(i, &v)| v != i as i64);
                 if matches!(a.name.as_str(), "axes" | "perm") && (repeated || not_permutation) {
-                    return Err(format!("node {} ({}) has attribute {} = {:?}, {}", n.name, n.op_type, a.name, a.ints, if a.name == "perm" { "not a permutation" } else { "with a repeated axis" }));
+                    return Err(format!(
+                        "node {} ({}) has attribute {} = {:?}, {}",
+                        n.name,
+                        n.op_type,
+                        a.name,
+                        a.ints,
+                        if a.name == "perm" { "not a permutation" } else { "with a repeated axis" }
+                    ));
                 }
             }
         }
-        let json = |k: &str| -> std::result::Result<serde_json::Value, String> { serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}")) };
+        let json = |k: &str| -> std::result::Result<serde_json::Value, String> {
+            serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}"))
+        };
         let number = |k: &str| -> std::result::Result<f64, String> { get(k)?.parse::<f64>().map_err(|e| format!("metadata {k}: {e}")) };
         let joints: Vec<String> = serde_json::from_value(json("potr3d.joints")?).map_err(|e| format!("metadata potr3d.joints: {e}"))?;
         let parents: Vec<i32> = serde_json::from_value(json("potr3d.parents")?).map_err(|e| format!("metadata potr3d.parents: {e}"))?;
@@ -213,7 +256,7 @@ impl Model {
             return Err(format!("the joints in the metadata disagree with the {joint_set} joint set"));
         }
         let (t_max, n_max) = (number("potr3d.t_max")?, number("potr3d.n_max")?);
-        if !(t_max >= 1.0 && t_max <= 4096.0 && n_max >= 1.0 && n_max <= 64.0) {
+        if !((1.0..=4096.0).contains(&t_max) && (1.0..=64.0).contains(&n_max)) {
             return Err(format!("metadata t_max {t_max} / n_max {n_max} out of range"));
         }
         let mask_threshold = number("potr3d.mask_threshold")? as f32;
@@ -303,7 +346,10 @@ fn check_initializer(init: &pb::TensorProto, allow_external: bool) -> std::resul
     for &d in &init.dims {
         let d = u64::try_from(d).map_err(|_| format!("initializer {} has a negative dimension {d}", init.name))?;
         count = count.checked_mul(d).filter(|&c| c <= MAX_TENSOR_ELEMENTS).ok_or_else(|| {
-            format!("initializer {} declares dims {:?}, more than the {MAX_TENSOR_ELEMENTS} elements this runtime accepts", init.name, init.dims)
+            format!(
+                "initializer {} declares dims {:?}, more than the {MAX_TENSOR_ELEMENTS} elements this runtime accepts",
+                init.name, init.dims
+            )
         })?;
     }
     if !init.external_data.is_empty() || init.data_location == Some(pb::tensor_proto::DataLocation::External as i32) {
@@ -336,7 +382,10 @@ fn check_initializer(init: &pb::TensorProto, allow_external: bool) -> std::resul
         (init.float_data.len() + init.int32_data.len() + init.int64_data.len() + init.double_data.len() + init.uint64_data.len()) as u64
     };
     if held != count {
-        return Err(format!("initializer {} declares dims {:?} ({count} values) but holds {held} (truncated or corrupted?)", init.name, init.dims));
+        return Err(format!(
+            "initializer {} declares dims {:?} ({count} values) but holds {held} (truncated or corrupted?)",
+            init.name, init.dims
+        ));
     }
     Ok(())
 }
@@ -366,7 +415,11 @@ fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
 
 /// The message of a caught panic.
 fn panic_text(payload: &Box<dyn std::any::Any + Send>) -> &str {
-    let text = payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied()).unwrap_or("a panic without a message");
+    let text = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("a panic without a message");
     text.lines().next().unwrap_or(text)
 }
 

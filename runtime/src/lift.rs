@@ -11,8 +11,8 @@ use potr3d_core::batch::InputBatch;
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, ClipPlanner, ClipWindow, DenseClip, Timeline};
 use potr3d_core::formats::{
-    CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, TrackedFrame, Tracks2d, Tracks2dHeader, MAX_FRAMES, POSES3D_AXES, POSES3D_FORMAT,
-    POSES3D_UNITS,
+    CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, TrackedFrame, Tracks2d, Tracks2dHeader, MAX_FRAMES, POSES3D_AXES,
+    POSES3D_FORMAT, POSES3D_UNITS,
 };
 use std::collections::VecDeque;
 
@@ -245,7 +245,8 @@ impl<'m> LiftStream<'m> {
         let info = &model.info;
         let (k, thr) = (info.joints.len(), info.mask_threshold);
         debug_assert!(w.start >= self.base && w.start + w.len <= self.base + self.slots.len());
-        let window: Vec<Option<&TrackedFrame>> = self.slots.range(w.start - self.base..w.start - self.base + w.len).map(|s| s.frame.as_ref()).collect();
+        let window: Vec<Option<&TrackedFrame>> =
+            self.slots.range(w.start - self.base..w.start - self.base + w.len).map(|s| s.frame.as_ref()).collect();
         // Sizes are checked before anything is packed: a crowd is refused (or cut) without
         // allocating its T x N x K arrays.
         let ids = DenseClip::slot_ids_of(&window, thr, &|_| true);
@@ -260,7 +261,9 @@ impl<'m> LiftStream<'m> {
                 .iter()
                 .enumerate()
                 .map(|(slot, &id)| {
-                    let total: f32 = (0..clip.t).map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>()).sum();
+                    let total: f32 = (0..clip.t)
+                        .map(|t| clip.confidence[(t * clip.n + slot) * k..(t * clip.n + slot + 1) * k].iter().sum::<f32>())
+                        .sum();
                     (total, id)
                 })
                 .collect();

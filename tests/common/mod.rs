@@ -93,7 +93,7 @@ impl OrtMatmul {
 
     /// C = A x A for a square A of side `n`; returns C's element count.
     pub fn run(&mut self, a: &[f32], n: usize) -> usize {
-        use ndarray::{ArrayView2};
+        use ndarray::ArrayView2;
         use ort::value::TensorRef;
         let view = ArrayView2::from_shape((n, n), a).unwrap();
         let out = self
@@ -107,9 +107,8 @@ impl OrtMatmul {
 /// Runs the `onnx` package's full checker and strict shape inference (scripts/check_onnx.py)
 /// on `paths`. Returns the checker's report; Err when it failed.
 pub fn onnx_check(paths: &[&Path]) -> Result<String, String> {
-    let python = std::env::var("POTR3D_PYTHON").expect(
-        "POTR3D_PYTHON is not set: run the tests through scripts/test.sh, which installs the onnx checker",
-    );
+    let python = std::env::var("POTR3D_PYTHON")
+        .expect("POTR3D_PYTHON is not set: run the tests through scripts/test.sh, which installs the onnx checker");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_onnx.py");
     let out = std::process::Command::new(&python).arg(&script).args(paths).output().unwrap_or_else(|e| panic!("cannot run {python}: {e}"));
     let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));

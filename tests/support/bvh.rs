@@ -26,7 +26,13 @@ pub fn bvh_text(seed: usize) -> String {
     fn write(nodes: &[(&str, Option<&str>, [f32; 3], &str)], at: usize, depth: usize, out: &mut String) {
         let (name, _, off, ch) = nodes[at];
         let pad = "  ".repeat(depth);
-        let head = if name.ends_with("/End") { "End Site".to_string() } else if depth == 0 { format!("ROOT {name}") } else { format!("JOINT {name}") };
+        let head = if name.ends_with("/End") {
+            "End Site".to_string()
+        } else if depth == 0 {
+            format!("ROOT {name}")
+        } else {
+            format!("JOINT {name}")
+        };
         out.push_str(&format!("{pad}{head}\n{pad}{{\n{pad}  OFFSET {} {} {}\n", off[0], off[1], off[2]));
         if !name.ends_with("/End") {
             out.push_str(&format!("{pad}  CHANNELS {ch}\n"));
@@ -56,4 +62,3 @@ pub fn bvh_text(seed: usize) -> String {
     }
     text
 }
-

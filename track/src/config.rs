@@ -5,10 +5,8 @@ use serde::{Deserialize, Serialize};
 
 /// COCO's per-keypoint OKS sigmas, in COCO-17 order (nose, eyes, ears, shoulders, elbows,
 /// wrists, hips, knees, ankles). Used by default when detections carry 17 keypoints.
-pub const COCO17_SIGMAS: [f32; 17] = [
-    0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087,
-    0.087, 0.089, 0.089,
-];
+pub const COCO17_SIGMAS: [f32; 17] =
+    [0.026, 0.025, 0.025, 0.035, 0.035, 0.079, 0.079, 0.072, 0.072, 0.062, 0.062, 0.107, 0.107, 0.087, 0.087, 0.089, 0.089];
 
 /// Weights of the three similarity terms. They need not sum to 1: the similarity of a
 /// (track, detection) pair is `sum(w_k * s_k) / sum(w_k)` over the terms available for that

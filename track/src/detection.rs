@@ -31,8 +31,7 @@ impl Detection {
         if self.keypoints.is_empty() {
             return None;
         }
-        let confident: Vec<&Keypoint2> =
-            self.keypoints.iter().filter(|k| k.score >= cfg.keypoint_threshold).collect();
+        let confident: Vec<&Keypoint2> = self.keypoints.iter().filter(|k| k.score >= cfg.keypoint_threshold).collect();
         let pts: Vec<&Keypoint2> = if confident.is_empty() { self.keypoints.iter().collect() } else { confident };
         let (mut x0, mut y0, mut x1, mut y1) = (f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
         for k in pts {
@@ -50,8 +49,7 @@ impl Detection {
         if !self.score.is_finite() {
             return Some(format!("score must be finite, found {}", self.score));
         }
-        if let Some((i, k)) =
-            self.keypoints.iter().enumerate().find(|(_, k)| !(k.x.is_finite() && k.y.is_finite() && k.score.is_finite()))
+        if let Some((i, k)) = self.keypoints.iter().enumerate().find(|(_, k)| !(k.x.is_finite() && k.y.is_finite() && k.score.is_finite()))
         {
             return Some(format!("keypoint {i} is not finite: ({}, {}, {})", k.x, k.y, k.score));
         }

@@ -65,14 +65,8 @@ pub fn summarize_tracks(frames: &[Vec<Detection>], assignments: &[Vec<Option<i64
     for (f, (dets, ids)) in frames.iter().zip(assignments).enumerate() {
         for (d, id) in dets.iter().zip(ids) {
             let Some(id) = *id else { continue };
-            let s = by_id.entry(id).or_insert(TrackSummary {
-                id,
-                first_frame: f,
-                last_frame: f,
-                length: 0,
-                total_score: 0.0,
-                mean_score: 0.0,
-            });
+            let s =
+                by_id.entry(id).or_insert(TrackSummary { id, first_frame: f, last_frame: f, length: 0, total_score: 0.0, mean_score: 0.0 });
             s.last_frame = f;
             s.length += 1;
             s.total_score += d.score as f64;
@@ -109,25 +103,16 @@ pub fn select_tracks(
         .into_iter()
         .filter(|s| s.length >= cfg.min_length && s.mean_score >= cfg.min_mean_score)
         .collect();
-    tracks.sort_by(|a, b| {
-        b.total_score.total_cmp(&a.total_score).then(a.first_frame.cmp(&b.first_frame)).then(a.id.cmp(&b.id))
-    });
+    tracks.sort_by(|a, b| b.total_score.total_cmp(&a.total_score).then(a.first_frame.cmp(&b.first_frame)).then(a.id.cmp(&b.id)));
     tracks.truncate(cfg.max_tracks.unwrap_or(usize::MAX));
     let keep: std::collections::BTreeSet<i64> = tracks.iter().map(|s| s.id).collect();
-    Ok(assignments
-        .iter()
-        .map(|ids| ids.iter().map(|id| id.filter(|id| keep.contains(id))).collect())
-        .collect())
+    Ok(assignments.iter().map(|ids| ids.iter().map(|id| id.filter(|id| keep.contains(id))).collect()).collect())
 }
 
 /// The tracked detections as `potr3d.tracks2d.v1` frames (`frame` = `first_frame + index`),
 /// people in increasing id order; detections without an id are left out. The keypoints are
 /// written as they are, so the caller picks the file's `layout` to match them.
-pub fn to_frames2d(
-    frames: &[Vec<Detection>],
-    assignments: &[Vec<Option<i64>>],
-    first_frame: u64,
-) -> Result<Vec<Frame2d>, TrackError> {
+pub fn to_frames2d(frames: &[Vec<Detection>], assignments: &[Vec<Option<i64>>], first_frame: u64) -> Result<Vec<Frame2d>, TrackError> {
     check_shapes(frames, assignments)?;
     Ok(frames
         .iter()
@@ -137,9 +122,7 @@ pub fn to_frames2d(
             let mut people: Vec<Person2d> = dets
                 .iter()
                 .zip(ids)
-                .filter_map(|(d, id)| {
-                    id.map(|id| Person2d { id, keypoints: d.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() })
-                })
+                .filter_map(|(d, id)| id.map(|id| Person2d { id, keypoints: d.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect() }))
                 .collect();
             people.sort_by_key(|p| p.id);
             Frame2d { frame: first_frame + f as u64, people }

@@ -128,9 +128,8 @@ impl Tracker {
             .collect();
         prepared.sort_by(canonical_cmp);
         let high: Vec<usize> = (0..prepared.len()).filter(|&p| prepared[p].score >= cfg.high_score).collect();
-        let low: Vec<usize> = (0..prepared.len())
-            .filter(|&p| prepared[p].score >= cfg.low_score && prepared[p].score < cfg.high_score)
-            .collect();
+        let low: Vec<usize> =
+            (0..prepared.len()).filter(|&p| prepared[p].score >= cfg.low_score && prepared[p].score < cfg.high_score).collect();
 
         // 1. Expire lost tracks, predict the others.
         let max_lost = cfg.max_lost_frames as u64;
@@ -266,16 +265,9 @@ impl Tracker {
             .collect();
         // Matching a pair gains (sim - min_sim); a pair below min_sim costs the same as no match.
         // The tiny constant makes a pair exactly at min_sim strictly better than no match.
-        let cost: Vec<Vec<f64>> = sim
-            .iter()
-            .map(|r| r.iter().map(|&s| if s >= min_sim { -((s - min_sim) as f64 + 1e-9) } else { 0.0 }).collect())
-            .collect();
-        hungarian(&cost)
-            .into_iter()
-            .enumerate()
-            .filter_map(|(r, c)| c.map(|c| (r, c)))
-            .filter(|&(r, c)| sim[r][c] >= min_sim)
-            .collect()
+        let cost: Vec<Vec<f64>> =
+            sim.iter().map(|r| r.iter().map(|&s| if s >= min_sim { -((s - min_sim) as f64 + 1e-9) } else { 0.0 }).collect()).collect();
+        hungarian(&cost).into_iter().enumerate().filter_map(|(r, c)| c.map(|c| (r, c))).filter(|&(r, c)| sim[r][c] >= min_sim).collect()
     }
 
     /// The combined similarity in [0, 1]: weighted mean over the available terms (IoU always;
@@ -360,10 +352,6 @@ pub fn track_sequence(frames: &[Vec<Detection>], cfg: &TrackerConfig) -> Result<
     }
     // Raw ids grow with birth order, so renumbering confirmed ids in increasing order numbers
     // them by first appearance.
-    let renumber: std::collections::BTreeMap<i64, i64> =
-        tracker.confirmed.iter().enumerate().map(|(n, &id)| (id, n as i64)).collect();
-    Ok(raw
-        .into_iter()
-        .map(|ids| ids.into_iter().map(|id| id.and_then(|id| renumber.get(&id.0).copied())).collect())
-        .collect())
+    let renumber: std::collections::BTreeMap<i64, i64> = tracker.confirmed.iter().enumerate().map(|(n, &id)| (id, n as i64)).collect();
+    Ok(raw.into_iter().map(|ids| ids.into_iter().map(|id| id.and_then(|id| renumber.get(&id.0).copied())).collect()).collect())
 }

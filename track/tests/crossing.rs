@@ -131,11 +131,7 @@ fn crossing_without_embeddings_keeps_both_ids() {
 /// too far from where it vanished, or B takes A's id).
 #[test]
 fn negative_control_iou_only_without_motion_loses_identity() {
-    let cfg = TrackerConfig {
-        weights: Weights { iou: 1.0, oks: 0.0, appearance: 0.0 },
-        motion: Motion::None,
-        ..TrackerConfig::default()
-    };
+    let cfg = TrackerConfig { weights: Weights { iou: 1.0, oks: 0.0, appearance: 0.0 }, motion: Motion::None, ..TrackerConfig::default() };
     for seed in 1..=10 {
         let (frames, labels) = scene(seed, Hidden::Missing, true);
         let ids = track_sequence(&frames, &cfg).unwrap();

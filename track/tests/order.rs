@@ -133,8 +133,7 @@ fn removing_spurious_low_score_detections_changes_nothing_else() {
         for (f, sp) in s.spurious.iter().enumerate() {
             let expected: Vec<Option<i64>> = base[f].iter().zip(sp).filter(|(_, s)| !**s).map(|(id, _)| *id).collect();
             assert_eq!(ids[f], expected, "seed {seed} frame {f}");
-            let expected: Vec<Option<TrackId>> =
-                base_online[f].iter().zip(sp).filter(|(_, s)| !**s).map(|(id, _)| *id).collect();
+            let expected: Vec<Option<TrackId>> = base_online[f].iter().zip(sp).filter(|(_, s)| !**s).map(|(id, _)| *id).collect();
             assert_eq!(ids_online[f], expected, "seed {seed} frame {f} (online)");
         }
     }
@@ -151,9 +150,8 @@ fn removing_a_real_detection_only_affects_that_detection() {
     let base = track_sequence(&s.frames, &cfg).unwrap();
     let mut tried = 0;
     for f in (40..80).step_by(7) {
-        let next_high = |id: i64| {
-            (0..s.frames[f + 1].len()).any(|j| base[f + 1][j] == Some(id) && s.frames[f + 1][j].score >= cfg.high_score)
-        };
+        let next_high =
+            |id: i64| (0..s.frames[f + 1].len()).any(|j| base[f + 1][j] == Some(id) && s.frames[f + 1][j].score >= cfg.high_score);
         let Some(k) = (0..s.frames[f].len()).find(|&k| base[f][k].is_some_and(next_high)) else { continue };
         tried += 1;
         let mut frames = s.frames.clone();

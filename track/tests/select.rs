@@ -67,10 +67,7 @@ fn drops_short_and_low_scoring_tracks_before_ranking() {
     // Mean score 0.5 and 0.2 fall below 0.55: the slots go to 0 and 3.
     assert_eq!(sel(SelectConfig { max_tracks: Some(2), min_mean_score: 0.55, ..Default::default() }), BTreeSet::from([0, 3]));
     // Dropping happens first: the short track 2 does not take a slot.
-    assert_eq!(
-        sel(SelectConfig { max_tracks: Some(4), min_length: 5, min_mean_score: 0.0 }),
-        BTreeSet::from([0, 1, 3, 4])
-    );
+    assert_eq!(sel(SelectConfig { max_tracks: Some(4), min_length: 5, min_mean_score: 0.0 }), BTreeSet::from([0, 1, 3, 4]));
 }
 
 #[test]

@@ -388,7 +388,16 @@ fn run_bwd<const DH: usize>(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f
 /// The forward over every outer block of q, k, v (each `geo.outer` blocks of `geo.block()`
 /// values) into `out`, outer blocks split over threads.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn forward_all(geo: Geometry, bias: Option<&BiasSpec>, fault: AttnFault, portable: bool, q: &[f32], k: &[f32], v: &[f32], out: &mut [f32]) -> Result<()> {
+pub(super) fn forward_all(
+    geo: Geometry,
+    bias: Option<&BiasSpec>,
+    fault: AttnFault,
+    portable: bool,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    out: &mut [f32],
+) -> Result<()> {
     let blk = geo.block();
     let scale = 1.0 / (geo.dh as f32).sqrt();
     with_bias_rows(bias, |rows| {
@@ -408,7 +417,17 @@ pub(super) fn forward_all(geo: Geometry, bias: Option<&BiasSpec>, fault: AttnFau
 
 /// The backward over every outer block: `dq`, `dk`, `dv` from `dout` (same layout as q).
 #[allow(clippy::too_many_arguments)]
-pub(super) fn backward_all(geo: Geometry, bias: Option<&BiasSpec>, fault: AttnFault, portable: bool, (q, k, v): (&[f32], &[f32], &[f32]), dout: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
+pub(super) fn backward_all(
+    geo: Geometry,
+    bias: Option<&BiasSpec>,
+    fault: AttnFault,
+    portable: bool,
+    (q, k, v): (&[f32], &[f32], &[f32]),
+    dout: &[f32],
+    dq: &mut [f32],
+    dk: &mut [f32],
+    dv: &mut [f32],
+) -> Result<()> {
     let blk = geo.block();
     let scale = 1.0 / (geo.dh as f32).sqrt();
     with_bias_rows(bias, |rows| {
@@ -455,7 +474,15 @@ impl CustomOp3 for AttentionOp {
         NAME
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let _timer = super::prof::timer(super::prof::Slot::AttentionFwd);
         let (q, k, v) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?, cpu_f32(NAME, s3, l3)?);
         let mut y = vec![0f32; q.len()];
@@ -463,20 +490,45 @@ impl CustomOp3 for AttentionOp {
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
-    fn bwd(&self, q: &Tensor, k: &Tensor, v: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let _timer = super::prof::timer(super::prof::Slot::AttentionBwd);
         let grad = grad.contiguous()?;
         let (qg, kg, vg, gg) = (F32Guard::new(NAME, q)?, F32Guard::new(NAME, k)?, F32Guard::new(NAME, v)?, F32Guard::new(NAME, &grad)?);
         let n = qg.slice().len();
         let (mut dq, mut dk, mut dv) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-        backward_all(self.geo, self.bias.as_ref(), self.fault, self.portable, (qg.slice(), kg.slice(), vg.slice()), gg.slice(), &mut dq, &mut dk, &mut dv)?;
+        backward_all(
+            self.geo,
+            self.bias.as_ref(),
+            self.fault,
+            self.portable,
+            (qg.slice(), kg.slice(), vg.slice()),
+            gg.slice(),
+            &mut dq,
+            &mut dk,
+            &mut dv,
+        )?;
         drop((qg, kg, vg, gg));
         let dims = q.dims();
         Ok((Some(tensor(dq, dims)?), Some(tensor(dk, dims)?), Some(tensor(dv, dims)?)))
     }
 }
 
-fn apply(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>, heads: Option<usize>, fault: AttnFault, portable: bool) -> Result<Tensor> {
+fn apply(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    bias: Option<&Tensor>,
+    heads: Option<usize>,
+    fault: AttnFault,
+    portable: bool,
+) -> Result<Tensor> {
     for t in [q, k, v] {
         check_cpu_f32(NAME, t)?;
     }
@@ -494,7 +546,16 @@ fn apply(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>, heads: Optio
                 bail!("{NAME}: q must be [..., H, S, dh], got {dims:?}");
             }
             let lead = &dims[..r - 3];
-            (lead, Geometry { outer: lead.iter().product(), heads: dims[r - 3], seq: dims[r - 2], dh: dims[r - 1], packing: Packing::HeadsFirst })
+            (
+                lead,
+                Geometry {
+                    outer: lead.iter().product(),
+                    heads: dims[r - 3],
+                    seq: dims[r - 2],
+                    dh: dims[r - 1],
+                    packing: Packing::HeadsFirst,
+                },
+            )
         }
         Some(h) => {
             if r < 2 || h == 0 || dims[r - 1] % h != 0 {
@@ -528,6 +589,14 @@ pub fn attention_packed(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor
 /// [`attention`] (`heads = None`) or [`attention_packed`] with a deliberately wrong backward
 /// and/or the portable kernels forced (tests only).
 #[doc(hidden)]
-pub fn attention_with_fault(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>, heads: Option<usize>, fault: AttnFault, portable: bool) -> Result<Tensor> {
+pub fn attention_with_fault(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    bias: Option<&Tensor>,
+    heads: Option<usize>,
+    fault: AttnFault,
+    portable: bool,
+) -> Result<Tensor> {
     apply(q, k, v, bias, heads, fault, portable)
 }

@@ -41,7 +41,6 @@ unsafe fn exp_nonpositive(x: __m256) -> __m256 {
     _mm256_andnot_ps(under, _mm256_mul_ps(p, scale))
 }
 
-
 /// Queries rounded up to a whole register.
 #[inline]
 fn sq(seq: usize) -> usize {

@@ -483,13 +483,28 @@ impl CustomOp2 for BlockOp {
 /// IPST key padding) broadcasts to the scores [..., H, S, S]; `masks` are the two branches'
 /// multipliers (dropout times drop path, one value per element of `x`, in the order of `x`
 /// permuted to [..., S, D] as the reference's SJTT transposes it; `None` for none).
-pub fn block(x: &Tensor, params: &Tensor, shape: BlockShape, bias: Option<&Tensor>, seq_axis: usize, masks: [Option<Vec<f32>>; 2]) -> Result<Tensor> {
+pub fn block(
+    x: &Tensor,
+    params: &Tensor,
+    shape: BlockShape,
+    bias: Option<&Tensor>,
+    seq_axis: usize,
+    masks: [Option<Vec<f32>>; 2],
+) -> Result<Tensor> {
     block_with_fault(x, params, shape, bias, seq_axis, masks, BlockFault::None)
 }
 
 /// [`block`] with a deliberately wrong backward (tests only).
 #[doc(hidden)]
-pub fn block_with_fault(x: &Tensor, params: &Tensor, shape: BlockShape, bias: Option<&Tensor>, seq_axis: usize, masks: [Option<Vec<f32>>; 2], fault: BlockFault) -> Result<Tensor> {
+pub fn block_with_fault(
+    x: &Tensor,
+    params: &Tensor,
+    shape: BlockShape,
+    bias: Option<&Tensor>,
+    seq_axis: usize,
+    masks: [Option<Vec<f32>>; 2],
+    fault: BlockFault,
+) -> Result<Tensor> {
     check_cpu_f32(NAME, x)?;
     check_cpu_f32(NAME, params)?;
     if !shape.supported() {
@@ -501,7 +516,13 @@ pub fn block_with_fault(x: &Tensor, params: &Tensor, shape: BlockShape, bias: Op
         bail!("{NAME}: x must be [..., S, ..., {}] with S at axis {seq_axis}, got {dims:?}", shape.dim);
     }
     let axes = SeqAxes { outer: dims[..seq_axis].iter().product(), seq: dims[seq_axis], inner: dims[seq_axis + 1..r - 1].iter().product() };
-    let geo = Geometry { outer: axes.outer * axes.inner, heads: shape.heads, seq: axes.seq, dh: shape.dim / shape.heads, packing: Packing::Packed };
+    let geo = Geometry {
+        outer: axes.outer * axes.inner,
+        heads: shape.heads,
+        seq: axes.seq,
+        dh: shape.dim / shape.heads,
+        packing: Packing::Packed,
+    };
     let bias = match bias {
         Some(_) if seq_axis + 2 != r => bail!("{NAME}: a bias needs attention over axis -2"),
         Some(b) => {

@@ -15,7 +15,15 @@ const M_BLOCK: usize = 128;
 
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn tile<const R: usize, const NB: usize, const ACC: bool>(x: *const f32, b: *const f32, bias: *const f32, y: *mut f32, k: usize, n: usize, c0: usize) {
+unsafe fn tile<const R: usize, const NB: usize, const ACC: bool>(
+    x: *const f32,
+    b: *const f32,
+    bias: *const f32,
+    y: *mut f32,
+    k: usize,
+    n: usize,
+    c0: usize,
+) {
     let mut acc = [[_mm256_setzero_ps(); NB]; R];
     if ACC {
         for (r, a) in acc.iter_mut().enumerate() {
@@ -103,7 +111,16 @@ unsafe fn rows_times_impl<const ACC: bool>(x: &[f32], b: &[f32], bias: Option<&[
 
 #[inline]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn at_b_tile<const R: usize, const NB: usize>(a: *const f32, b: *const f32, rows: usize, o: usize, i: usize, o0: usize, i0: usize, c: *mut f32) {
+unsafe fn at_b_tile<const R: usize, const NB: usize>(
+    a: *const f32,
+    b: *const f32,
+    rows: usize,
+    o: usize,
+    i: usize,
+    o0: usize,
+    i0: usize,
+    c: *mut f32,
+) {
     let mut acc = [[_mm256_setzero_ps(); NB]; R];
     for (r, v) in acc.iter_mut().enumerate() {
         for (cc, x) in v.iter_mut().enumerate() {

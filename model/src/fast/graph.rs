@@ -6,8 +6,8 @@
 use super::block::{self as fused, BlockShape};
 use super::{attention, gelu, layer_norm, linear, pool, rows};
 use crate::candle_graph::CandleGraph;
-use crate::lifter::Block;
 use crate::graph::{scaled_dot_product_attention, Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
+use crate::lifter::Block;
 use candle_core::{Device, Tensor};
 use potr3d_core::rng::Rng;
 
@@ -122,6 +122,9 @@ impl Graph for FastCandleGraph {
     }
     fn div(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
         self.inner.div(a, b)
+    }
+    fn sqrt(&mut self, x: &Tensor) -> GResult<Tensor> {
+        self.inner.sqrt(x)
     }
     fn matmul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
         self.inner.matmul(a, b)

@@ -95,7 +95,7 @@ multiversion! {
 /// `y = LN(x)` over rows of `gamma.len()`, rows split over threads.
 pub(super) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
     let c = gamma.len();
-    let rows = if c == 0 { 0 } else { x.len() / c };
+    let rows = x.len().checked_div(c).unwrap_or(0);
     let out = OutPtr::new(y);
     for_parts(rows, MIN_ROWS, |_, r| {
         // SAFETY: parts get disjoint row ranges.
@@ -107,9 +107,18 @@ pub(super) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &
 /// `dx = LN'(x, dy)`, `dgamma` and `dbeta` (all written, not accumulated), rows split over
 /// threads with per-part partial sums of dgamma and dbeta.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn backward_par(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32]) {
+pub(super) fn backward_par(
+    x: &[f32],
+    dy: &[f32],
+    gamma: &[f32],
+    eps: f32,
+    fault: LnFault,
+    dx: &mut [f32],
+    dgamma: &mut [f32],
+    dbeta: &mut [f32],
+) {
     let c = gamma.len();
-    let rows = if c == 0 { 0 } else { x.len() / c };
+    let rows = x.len().checked_div(c).unwrap_or(0);
     let parts = parts_for(rows, MIN_ROWS);
     // Per part: dgamma (c), dbeta (c), scratch (2c).
     let mut partial = vec![0f32; parts * 4 * c];
@@ -147,7 +156,15 @@ impl CustomOp3 for LayerNormOp {
         NAME
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let _timer = super::prof::timer(super::prof::Slot::LayerNormFwd);
         let x = cpu_f32(NAME, s1, l1)?;
         let gamma = cpu_f32(NAME, s2, l2)?;
@@ -159,7 +176,14 @@ impl CustomOp3 for LayerNormOp {
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
-    fn bwd(&self, x: &Tensor, gamma: &Tensor, _beta: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        _beta: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let _timer = super::prof::timer(super::prof::Slot::LayerNormBwd);
         let grad = grad.contiguous()?;
         let (xg, gg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, gamma)?, F32Guard::new(NAME, &grad)?);

@@ -10,9 +10,9 @@
 //! graph falls back to the reference composition instead).
 
 pub mod attention;
-pub mod block;
 #[cfg(target_arch = "x86_64")]
 mod attention_avx2;
+pub mod block;
 pub mod gelu;
 #[cfg(target_arch = "x86_64")]
 mod gemm_avx2;
@@ -22,8 +22,8 @@ pub mod linear;
 pub mod mask;
 pub mod par;
 pub mod pool;
-pub mod rows;
 pub mod prof;
+pub mod rows;
 pub(crate) mod simd;
 mod storage;
 

@@ -33,6 +33,8 @@ pub fn random_unit(rng: &mut Rng, dim: usize) -> Vec<f32> {
 
 impl Walker {
     pub fn new(rng: &mut Rng, x0: f32, vx: f32, top: f32, height: f32) -> Self {
+        // 6.28, not TAU: the tests' scenes were tuned with these draws.
+        #[allow(clippy::approx_constant)]
         let phase = rng.range(0.0, 6.28) as f32;
         Walker { x0, vx, top, height, phase, embedding: random_unit(rng, EMBED_DIM), turn: None }
     }
@@ -125,8 +127,7 @@ pub fn detect(rng: &mut Rng, w: &Walker, t: usize, o: DetOpts) -> Detection {
             b[3] + o.noise_px * rng.normal() as f32,
         ]
     });
-    let embedding =
-        o.with_embedding.then(|| w.embedding.iter().map(|e| e + o.embedding_noise * rng.normal() as f32).collect());
+    let embedding = o.with_embedding.then(|| w.embedding.iter().map(|e| e + o.embedding_noise * rng.normal() as f32).collect());
     Detection { keypoints, score: o.score, bbox, embedding }
 }
 
