@@ -7,11 +7,11 @@
 //!   Negative control: the same weights with the embedding zeroed, exported by our exporter,
 //!   fail the same check.
 //! - Baselines (needs the training data, `POTR3D_DATA`, default ../shared/data; skipped, saying
-//!   so, when absent), on 64 clips of the val protocol: the model beats the flat skeleton and
-//!   the mean pose on MPJPE rel and PA-MPJPE with shoulder and hip widths above 0.35 (the floor,
-//!   in the default suite); the target, beating the linear least-squares lifter too with widths
-//!   within 15 %, is an ignored test until a shipped model reaches it. Negative control: the
-//!   zero-embedding model fails either bar.
+//!   so, when absent), on 64 clips of the val protocol: the model beats the flat skeleton, the
+//!   mean pose and the linear least-squares lifter on MPJPE rel and PA-MPJPE with shoulder and
+//!   hip widths within 30 % (the floor, in the default suite); the target, widths within 15 %,
+//!   is an ignored test until a shipped model reaches it. Negative control: the zero-embedding
+//!   model fails either bar.
 
 mod common;
 
@@ -75,12 +75,11 @@ fn wrist_check(run: &mut dyn FnMut(&InputBatch) -> Vec<f32>, batch: &InputBatch,
     (m[L_WRIST], other)
 }
 
-/// The floor: the moved wrist follows by 2 cm or more and by more than twice any other joint.
-/// The collapsed models moved it 0.3 mm; the step-1,000 person_norm model moves it 34 mm with
-/// the others at most 3.3 mm (a quarter-height move is about 0.4 m in the image plane, so there
-/// is far to go).
+/// The floor: the moved wrist follows by 5 cm or more and by more than three times any other
+/// joint. The collapsed models moved it 0.3 mm; the shipped step-3,000 model moves it 105.6 mm
+/// with the others at most 13.3 mm (a quarter-height move is about 0.4 m in the image plane).
 fn passes((wrist, other): (f64, f64)) -> bool {
-    wrist > 0.02 && wrist > 2.0 * other
+    wrist > 0.05 && wrist > 3.0 * other
 }
 
 /// The shipped weights with the embedding zeroed: a model that ignores its keypoints.
@@ -175,9 +174,11 @@ fn fails_bar(r: &serde_json::Value, baselines: &[&str], widths: std::ops::RangeI
     (!why.is_empty()).then(|| why.join("; "))
 }
 
-/// The floor every shipped model must hold: past the flat skeleton and the mean pose on the
-/// relative measures, and widths far from the collapsed models' (0.17 shoulder, 0.30 hip).
-const FLOOR: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose"], 0.35..=1.5);
+/// The floor every shipped model must hold: past all three baselines on the relative measures,
+/// and widths far from the collapsed models' (0.17 shoulder, 0.30 hip). The shipped step-3,000
+/// model reads MPJPE rel 90.1, PA-MPJPE 66.2, widths 0.89 / 0.84 on these 64 clips, against the
+/// linear lifter's 156.6 / 83.4 (on 256 clips).
+const FLOOR: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose", "linear"], 0.7..=1.3);
 /// The first target of the quality issue: past the linear lifter too, widths within 15 %.
 const TARGET: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose", "linear"], 0.85..=1.15);
 
@@ -201,13 +202,14 @@ fn check_bar(bar: (&[&str], std::ops::RangeInclusive<f64>), name: &str) {
 }
 
 #[test]
-fn the_shipped_model_beats_the_flat_skeleton_and_the_mean_pose() {
+fn the_shipped_model_beats_the_three_baselines() {
     check_bar(FLOOR, "floor");
 }
 
-/// Not reached yet by the shipped model (see models/README.md): run it with `--ignored`.
+/// Not reached yet by the shipped model, by a hair: its hip width ratio is 0.84 on these clips
+/// (0.86 on the 256 of the model card). Run it with `--ignored`.
 #[test]
-#[ignore = "the first target of the quality issue, not reached yet: beat the linear lifter, widths within 15 %"]
+#[ignore = "the first target of the quality issue, not reached yet: widths within 15 % (hip 0.84)"]
 fn target_the_shipped_model_beats_the_linear_lifter_with_true_widths() {
     check_bar(TARGET, "target");
 }
