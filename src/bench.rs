@@ -141,14 +141,7 @@ fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], path: Tr
     let dev = candle_core::Device::Cpu;
     let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
     let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-    let o = StepOptions {
-        lr: 1e-4,
-        lambda: 1.0,
-        root_weight: 1.0,
-        clip: 1.0,
-        rel_weight: 1.0,
-        loss: potr3d_model::trainer::LossKind::Absolute,
-    };
+    let o = StepOptions::default();
     let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
     for (s, b) in batches.iter().enumerate() {
         let rng = potr3d_core::rng::Rng::stream(seed, s as u64);

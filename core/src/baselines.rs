@@ -12,12 +12,7 @@ use crate::camera::Intrinsics;
 
 /// Joints of body15.
 pub const K: usize = 15;
-const PELVIS: usize = 0;
-const R_HIP: usize = 1;
-const L_HIP: usize = 4;
-const THORAX: usize = 7;
-const L_SHOULDER: usize = 9;
-const R_SHOULDER: usize = 12;
+use crate::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
 
 /// The typical pelvis-to-thorax length the flat baseline assumes (metres).
 pub const TYPICAL_TORSO_M: f32 = 0.46;

@@ -19,8 +19,8 @@ pub const BODY15_BONES: [(usize, usize); 14] =
     [(1, 0), (2, 1), (3, 2), (4, 0), (5, 4), (6, 5), (7, 0), (8, 7), (9, 7), (10, 9), (11, 10), (12, 7), (13, 12), (14, 13)];
 
 /// (l_shoulder, r_shoulder) and (l_hip, r_hip) in body15.
-pub const BODY15_SHOULDERS: (usize, usize) = (9, 12);
-pub const BODY15_HIPS: (usize, usize) = (4, 1);
+pub const BODY15_SHOULDERS: (usize, usize) = (crate::skeleton::body15::L_SHOULDER, crate::skeleton::body15::R_SHOULDER);
+pub const BODY15_HIPS: (usize, usize) = (crate::skeleton::body15::L_HIP, crate::skeleton::body15::R_HIP);
 
 /// Running sums of every metric.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]

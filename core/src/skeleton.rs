@@ -61,6 +61,16 @@ pub const BODY15: JointSet = JointSet {
 };
 
 /// The 17 COCO keypoints in the order detectors write them.
+/// Indices of the body15 joints that code addresses by name (the order of [`BODY15`]).
+pub mod body15 {
+    pub const PELVIS: usize = 0;
+    pub const R_HIP: usize = 1;
+    pub const L_HIP: usize = 4;
+    pub const THORAX: usize = 7;
+    pub const L_SHOULDER: usize = 9;
+    pub const R_SHOULDER: usize = 12;
+}
+
 pub const COCO17_NAMES: [&str; 17] = [
     "nose",
     "left_eye",

@@ -111,13 +111,7 @@ enum Source {
 /// The sources of the 13 body15 joints that are not midpoints (pelvis and thorax are).
 type Spec = [(usize, Source); 13];
 
-// body15 indices.
-const PELVIS: usize = 0;
-const R_HIP: usize = 1;
-const L_HIP: usize = 4;
-const THORAX: usize = 7;
-const L_SHOULDER: usize = 9;
-const R_SHOULDER: usize = 12;
+use potr3d_core::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
 
 const BANDAI: Spec = [
     (1, Source::Joint("UpperLeg_R")),

@@ -175,6 +175,13 @@ pub struct StepOptions {
     pub loss: crate::trainer::LossKind,
 }
 
+impl Default for StepOptions {
+    /// The absolute loss at lr 1e-4 with a gradient clip of 1.0 (the training benchmarks' step).
+    fn default() -> Self {
+        StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0, loss: crate::trainer::LossKind::Absolute }
+    }
+}
+
 /// One training step with the reference candle executor (dropout masks from `rng`).
 pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, rng: &mut Rng, o: StepOptions) -> Result<StepStats> {
     let mut g = CandleGraph::training(batch.target.device(), Rng::new(rng.next_u64()));

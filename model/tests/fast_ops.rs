@@ -978,14 +978,7 @@ mod model {
         let paths = std::env::var("POTR3D_BENCH_PATHS").unwrap_or_else(|_| "both".into());
         let cfg = Config::default();
         let batches: Vec<TrainBatch> = (0..2).map(|_| train_batch(&cfg, 16)).collect();
-        let o = StepOptions {
-            lr: 1e-4,
-            lambda: 1.0,
-            root_weight: 1.0,
-            clip: 1.0,
-            rel_weight: 1.0,
-            loss: potr3d_model::trainer::LossKind::Absolute,
-        };
+        let o = StepOptions::default();
         for path in ["reference", "fast"] {
             if paths != "both" && paths != path {
                 continue;

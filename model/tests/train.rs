@@ -65,38 +65,11 @@ fn a_tiny_model_overfits_one_batch() {
     let mut opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: 3e-3, weight_decay: 0.0, ..Default::default() }).unwrap();
     let b = batch(&cfg, 4);
     let mut rng = Rng::new(5);
-    let first = train_step(
-        &model,
-        &mut opt,
-        &b,
-        &mut rng,
-        StepOptions {
-            lr: 3e-3,
-            lambda: 1.0,
-            root_weight: 1.0,
-            clip: 0.0,
-            rel_weight: 1.0,
-            loss: potr3d_model::trainer::LossKind::Absolute,
-        },
-    )
-    .unwrap();
+    let o = StepOptions { lr: 3e-3, clip: 0.0, ..StepOptions::default() };
+    let first = train_step(&model, &mut opt, &b, &mut rng, o).unwrap();
     let mut last = first;
     for _ in 0..300 {
-        last = train_step(
-            &model,
-            &mut opt,
-            &b,
-            &mut rng,
-            StepOptions {
-                lr: 3e-3,
-                lambda: 1.0,
-                root_weight: 1.0,
-                clip: 0.0,
-                rel_weight: 1.0,
-                loss: potr3d_model::trainer::LossKind::Absolute,
-            },
-        )
-        .unwrap();
+        last = train_step(&model, &mut opt, &b, &mut rng, o).unwrap();
     }
     eprintln!("overfit: MPJPE {:.3} m -> {:.3} m", first.mpjpe_m, last.mpjpe_m);
     assert!(last.mpjpe_m < 0.1 * first.mpjpe_m, "{:.3} -> {:.3}", first.mpjpe_m, last.mpjpe_m);
