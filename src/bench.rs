@@ -2,7 +2,7 @@
 //! The runtime comparison (candle / tract / onnxruntime) is a cargo bench, `benches/runtimes.rs`,
 //! because onnxruntime is only a development dependency.
 
-use crate::{data, input};
+use crate::input;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use potr3d_model::{Config, Lifter};
@@ -75,7 +75,7 @@ fn bench_augment(data: PathBuf, count: usize, seed: u64) -> Result<()> {
         bail!("--count must be positive");
     }
     let cfg = potr3d_augment::AugmentConfig { persons_min: 3, ..Default::default() };
-    let motions = data::load_motions(&data, 2)?;
+    let motions = potr3d_augment::dataset::load_motions(&data, 2)?;
     let gen = potr3d_augment::Generator::new(cfg.clone(), motions, seed)?;
     gen.clips(0, 50, 1)?; // warm-up
     let mut times = vec![];
@@ -136,8 +136,8 @@ impl TrainPath {
     }
 }
 
-fn time_path(cfg: &Config, batches: &[potr3d_model::train::TrainBatch], path: TrainPath, seed: u64) -> Result<StepTimes> {
-    use potr3d_model::train::{train_step_with, AdamW, StepOptions, TrainableLifter};
+fn time_path(cfg: &Config, batches: &[potr3d_train::step::TrainBatch], path: TrainPath, seed: u64) -> Result<StepTimes> {
+    use potr3d_train::step::{train_step_with, AdamW, StepOptions, TrainableLifter};
     let dev = candle_core::Device::Cpu;
     let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
     let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
@@ -194,7 +194,7 @@ struct TrainBench {
 }
 
 fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
-    use potr3d_model::train::TrainBatch;
+    use potr3d_train::step::TrainBatch;
     let TrainBench { config, data, batch, steps, seed, threads, plot } = args;
     // Before minutes of timing: the chart must have somewhere to go.
     if let Some(p) = &plot {
@@ -214,7 +214,7 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
         None => Config::default(),
     };
     let aug = potr3d_augment::AugmentConfig { frames: cfg.t_max, persons_max: cfg.n_max, persons_min: cfg.n_max, ..Default::default() };
-    let gen = potr3d_augment::Generator::new(aug, data::load_motions(&data, 2)?, seed)?;
+    let gen = potr3d_augment::Generator::new(aug, potr3d_augment::dataset::load_motions(&data, 2)?, seed)?;
     let batches: Vec<TrainBatch> = (0..steps + 1)
         .map(|s| {
             TrainBatch::from_clips(&gen.clips((s * batch) as u64, batch, threads)?, cfg.mask_threshold, &dev).map_err(anyhow::Error::from)
@@ -275,16 +275,16 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
     }
     println!("\n(medians of {steps} steps after one warm-up step, the same batches for every path)");
     if let Some(path) = plot {
-        let bars: Vec<potr3d_core::plot::Bar> = rows
+        let bars: Vec<potr3d_render::plot::Bar> = rows
             .iter()
-            .map(|(name, t)| potr3d_core::plot::Bar {
+            .map(|(name, t)| potr3d_render::plot::Bar {
                 label: name,
                 value: t.step,
                 note: format!("{:.3} s  {:.1}x  {:.1} gflop/s", t.step, base / t.step, flops / t.step * 1e-9),
             })
             .collect();
         let title = format!("training step, {} d{} l{}, batch {batch}, {threads} thread(s)", cfg.name, cfg.dim, cfg.layers);
-        let png = potr3d_core::plot::bar_chart(&title, &bars, [0, 110, 170], 1100).to_png();
+        let png = potr3d_render::plot::bar_chart(&title, &bars, [0, 110, 170], 1100).to_png();
         potr3d_core::formats::write_atomic(&path, &png).with_context(|| format!("{}: cannot write", path.display()))?;
         println!("bar chart: {}", path.display());
     }

@@ -1,17 +1,15 @@
-//! The `potr3d` command line: a thin layer over the model, exporter and runtime crates.
+//! The `potr3d` command line: parses arguments and wires the library crates (model, export,
+//! runtime, train, eval, render); the work itself is theirs.
 
 mod bench;
-mod data;
-mod eval;
 mod input;
-mod render;
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use potr3d_core::formats::write_atomic;
 use potr3d_model::{Config, Lifter};
-use potr3d_runtime::{LiftOptions, Model};
+use potr3d_runtime::{lift_tracks2d_file, FileLift, LiftOptions, Model, Streamed, TooManyPersons};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -66,9 +64,8 @@ enum Command {
         /// ../shared/data/train for val and unseen-views, ../shared/data/holdout/cmu-pairs for holdout.
         #[arg(long)]
         data: PathBuf,
-        /// val, unseen-views or holdout.
-        #[arg(long)]
-        protocol: String,
+        #[arg(long, value_enum)]
+        protocol: ProtocolArg,
         /// Clips (val and unseen-views).
         #[arg(long, default_value_t = 256)]
         clips: usize,
@@ -107,9 +104,9 @@ struct ExportArgs {
     /// Trained weights (safetensors written by potr3d).
     #[arg(long, conflicts_with = "init")]
     weights: Option<PathBuf>,
-    /// Initialise the weights instead of loading them: only "random" exists.
-    #[arg(long, value_parser = ["random"])]
-    init: Option<String>,
+    /// Initialise the weights instead of loading them.
+    #[arg(long, value_enum)]
+    init: Option<InitArg>,
     /// Seed of --init random.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -123,7 +120,7 @@ struct ExportArgs {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Training config (JSON, see `potr3d-model`'s TrainConfig) or a model config (then the
+    /// Training config (JSON, see `potr3d_train::TrainConfig`) or a model config (then the
     /// training defaults apply); the defaults when omitted.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -192,10 +189,10 @@ struct LiftArgs {
     /// in-the-wild video).
     #[arg(long)]
     focal: Option<f32>,
-    /// When a clip holds more persons than the model takes: refuse (default for tracks2d input)
-    /// or keep the most confident (default for COCO input).
-    #[arg(long, value_parser = ["refuse", "keep-most-confident"])]
-    too_many: Option<String>,
+    /// When a clip holds more persons than the model takes (default: refuse for tracks2d
+    /// input, keep-most-confident for COCO input).
+    #[arg(long, value_enum)]
+    too_many: Option<TooManyArg>,
     /// Output poses, potr3d.poses3d.v1 JSON.
     #[arg(long)]
     out: PathBuf,
@@ -208,6 +205,49 @@ struct LiftArgs {
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProtocolArg {
+    /// Clips of the validation split of the training data.
+    Val,
+    /// The validation motions seen from cameras outside the training ranges.
+    UnseenViews,
+    /// The real two-person interactions of data/holdout/cmu-pairs.
+    Holdout,
+}
+
+impl From<ProtocolArg> for potr3d_eval::Protocol {
+    fn from(p: ProtocolArg) -> Self {
+        match p {
+            ProtocolArg::Val => potr3d_eval::Protocol::Val,
+            ProtocolArg::UnseenViews => potr3d_eval::Protocol::UnseenViews,
+            ProtocolArg::Holdout => potr3d_eval::Protocol::Holdout,
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum InitArg {
+    /// Seeded random weights (--seed).
+    Random,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum TooManyArg {
+    /// Refuse the input, naming the frames and ids.
+    Refuse,
+    /// Keep the N_max most confident persons of each clip.
+    KeepMostConfident,
+}
+
+impl From<TooManyArg> for TooManyPersons {
+    fn from(t: TooManyArg) -> Self {
+        match t {
+            TooManyArg::Refuse => TooManyPersons::Refuse,
+            TooManyArg::KeepMostConfident => TooManyPersons::KeepMostConfident,
+        }
+    }
 }
 
 /// Keeps freed tensor buffers in the process instead of unmapping them (glibc only): candle
@@ -239,7 +279,7 @@ fn main() {
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
         Command::Eval { model, data, train_data, protocol, clips, views, seed, out } => {
-            eval::run(model, data, train_data, protocol, clips, seed, views, out)
+            eval(model, data, train_data, protocol.into(), clips, seed, views, out)
         }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
@@ -256,9 +296,9 @@ fn export(a: ExportArgs) -> Result<()> {
         Some(p) => Some(Config::from_file(p)?),
         None => None,
     };
-    let lifter = match (&a.weights, a.init.as_deref()) {
+    let lifter = match (&a.weights, a.init) {
         (Some(w), None) => Lifter::load(w, cfg.as_ref(), &dev)?,
-        (None, Some("random")) => Lifter::random(&cfg.unwrap_or_default(), a.seed, &dev)?,
+        (None, Some(InitArg::Random)) => Lifter::random(&cfg.unwrap_or_default(), a.seed, &dev)?,
         _ => bail!("give either --weights W.safetensors or --init random"),
     };
     if let Some(p) = &a.save_weights {
@@ -297,7 +337,7 @@ fn lift(a: LiftArgs) -> Result<()> {
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
     if a.render.is_none() && !input::is_coco_file(&a.input)? {
         match lift_streaming(&a, &model)? {
-            Streamed::Done => return Ok(()),
+            Streamed::Done(_) => return Ok(()),
             Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
         }
     }
@@ -307,9 +347,10 @@ fn lift(a: LiftArgs) -> Result<()> {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
     }
-    let too_many = match (a.too_many.as_deref(), &kind) {
-        (Some("refuse"), _) | (None, input::InputKind::Tracks2d) => potr3d_runtime::TooManyPersons::Refuse,
-        _ => potr3d_runtime::TooManyPersons::KeepMostConfident,
+    let too_many = match (a.too_many, &kind) {
+        (Some(t), _) => t.into(),
+        (None, input::InputKind::Tracks2d) => TooManyPersons::Refuse,
+        (None, _) => TooManyPersons::KeepMostConfident,
     };
     if let input::InputKind::Coco { detections, tracked, tracks, skipped_categories, skipped_empty } = &kind {
         println!(
@@ -333,7 +374,7 @@ fn lift(a: LiftArgs) -> Result<()> {
     let people: usize = poses.frames.iter().map(|f| f.people.len()).sum();
     println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), poses.frames.len(), people, poses.model.name);
     if let Some(r) = &a.render {
-        let n = render::render(&tracks, &poses, r, model.info().mask_threshold)?;
+        let n = potr3d_render::lift::render(&tracks, &poses, r, model.info().mask_threshold)?;
         println!("rendered {n} frames to {}", r.display());
     }
     if tracks.camera_defaulted {
@@ -342,176 +383,28 @@ fn lift(a: LiftArgs) -> Result<()> {
     Ok(())
 }
 
-enum Streamed {
-    Done,
-    /// Valid JSON that cannot be read in one pass; nothing was written.
-    Unstreamable(String),
-}
-
-/// What `potr3d lift` does with each frame of a streamed tracks2d file: lift it and write the
-/// poses that became final, and copy it to --tracks-out. Each part keeps its first error and
-/// stops working; the errors are reported after the whole input was read and checked, in the
-/// order of the whole-file path (input, --tracks-out, lift, output).
-struct LiftSink<'m> {
-    model: &'m Model,
-    args: &'m LiftArgs,
-    opts: LiftOptions,
-    header: Option<potr3d_core::formats::Tracks2dHeader>,
-    stream: Option<potr3d_runtime::LiftStream<'m>>,
-    poses: Option<potr3d_core::formats::JsonFramesWriter<potr3d_core::formats::AtomicFile>>,
-    tracks: Option<potr3d_core::formats::JsonFramesWriter<potr3d_core::formats::AtomicFile>>,
-    lift_error: Option<anyhow::Error>,
-    poses_error: Option<anyhow::Error>,
-    tracks_error: Option<anyhow::Error>,
-    person_frames: usize,
-    bar: ProgressBar,
-}
-
-impl LiftSink<'_> {
-    fn write_poses(&mut self, frames: Vec<potr3d_core::formats::Frame3d>) {
-        let Some(w) = &mut self.poses else { return };
-        for f in &frames {
-            self.person_frames += f.people.len();
-            if let Err(e) = w.frame(f) {
-                self.poses_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.out.display())));
-                self.poses = None;
-                return;
-            }
-        }
-    }
-}
-
-impl potr3d_core::formats::Tracks2dSink for LiftSink<'_> {
-    type Error = std::convert::Infallible;
-
-    fn header(&mut self, h: &potr3d_core::formats::Tracks2dHeader) -> Result<(), Self::Error> {
-        use potr3d_core::formats::{AtomicFile, JsonFramesWriter, Tracks2dFile, TRACKS2D_FORMAT};
-        let mut h = *h;
-        if let Some(f) = self.args.focal {
-            h.camera.fx = f;
-            h.camera.fy = f;
-            h.camera_defaulted = false;
-        }
-        self.header = Some(h);
-        if let Some(p) = &self.args.tracks_out {
-            // What `Tracks2d::to_file` writes: body15, the camera made explicit.
-            let file = Tracks2dFile {
-                format: TRACKS2D_FORMAT.into(),
-                image: h.image,
-                camera: Some(h.camera),
-                fps: Some(h.fps),
-                layout: potr3d_core::skeleton::Layout::Body15,
-                frames: vec![],
-            };
-            match AtomicFile::create(p).and_then(|f| JsonFramesWriter::new(f, &file)) {
-                Ok(w) => self.tracks = Some(w),
-                Err(e) => self.tracks_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", p.display()))),
-            }
-        }
-        match self.model.lift_stream(&h, &self.opts) {
-            Ok(s) => {
-                match AtomicFile::create(&self.args.out).and_then(|f| JsonFramesWriter::new(f, s.header())) {
-                    Ok(w) => self.poses = Some(w),
-                    Err(e) => self.poses_error = Some(anyhow::Error::new(e).context(format!("{}: cannot write", self.args.out.display()))),
-                }
-                self.stream = Some(s);
-            }
-            Err(e) => self.lift_error = Some(anyhow::Error::new(e).context(self.args.input.display().to_string())),
-        }
-        Ok(())
-    }
-
-    fn frame(&mut self, f: potr3d_core::formats::TrackedFrame) -> Result<(), Self::Error> {
-        self.bar.inc(1);
-        if let Some(w) = &mut self.tracks {
-            let file_frame = potr3d_core::formats::Frame2d {
-                frame: f.frame,
-                people: f
-                    .people
-                    .iter()
-                    .map(|p| potr3d_core::formats::Person2d {
-                        id: p.id,
-                        keypoints: p.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
-                    })
-                    .collect(),
-            };
-            if let Err(e) = w.frame(&file_frame) {
-                self.tracks_error = Some(
-                    anyhow::Error::new(e)
-                        .context(format!("{}: cannot write", self.args.tracks_out.as_ref().expect("tracks writer").display())),
-                );
-                self.tracks = None;
-            }
-        }
-        if let Some(s) = &mut self.stream {
-            match s.push(f) {
-                Ok(done) => self.write_poses(done),
-                Err(e) => {
-                    self.lift_error = Some(anyhow::Error::new(e).context(self.args.input.display().to_string()));
-                    self.stream = None;
-                    self.poses = None;
-                }
-            }
-        }
-        Ok(())
-    }
-}
-
-/// `potr3d lift` of a tracks2d file in one pass: frames are read, lifted and written one at a
-/// time, the outputs appear (renamed into place) only once everything succeeded.
+/// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a
+/// spinner.
 fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
-    use potr3d_core::formats::StreamError;
-    let too_many = match a.too_many.as_deref() {
-        Some("keep-most-confident") => potr3d_runtime::TooManyPersons::KeepMostConfident,
-        _ => potr3d_runtime::TooManyPersons::Refuse,
+    let job = FileLift {
+        input: &a.input,
+        out: &a.out,
+        tracks_out: a.tracks_out.as_deref(),
+        focal: a.focal,
+        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.map_or(TooManyPersons::Refuse, Into::into) },
     };
     let bar =
         ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
-    let mut sink = LiftSink {
-        model,
-        args: a,
-        opts: LiftOptions { overlap: a.overlap, too_many },
-        header: None,
-        stream: None,
-        poses: None,
-        tracks: None,
-        lift_error: None,
-        poses_error: None,
-        tracks_error: None,
-        person_frames: 0,
-        bar,
-    };
-    let summary = match potr3d_core::formats::stream_tracks2d(&a.input, model.info().mask_threshold, &mut sink) {
-        Ok(s) => s,
-        Err(StreamError::Format(e)) => return Err(e.into()),
-        Err(StreamError::Unstreamable(why)) => return Ok(Streamed::Unstreamable(why)), // the writers' temporary files go with `sink`
-        Err(StreamError::Sink(never)) => match never {},
-    };
-    sink.bar.finish_and_clear();
-    if let Some(e) = sink.tracks_error.take() {
-        return Err(e);
+    let done = lift_tracks2d_file(model, &job, &mut || bar.inc(1));
+    bar.finish_and_clear();
+    let done = done?;
+    if let Streamed::Done(s) = &done {
+        println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), s.frames, s.person_frames, model.info().name);
+        if s.camera_defaulted {
+            println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
+        }
     }
-    if let (Some(w), Some(p)) = (sink.tracks.take(), &a.tracks_out) {
-        w.finish().and_then(|f| f.commit()).with_context(|| format!("{}: cannot write", p.display()))?;
-    }
-    if let Some(e) = sink.lift_error.take() {
-        return Err(e);
-    }
-    let stream = sink.stream.take().expect("a valid file has a header");
-    let rest = stream.finish().with_context(|| a.input.display().to_string())?;
-    sink.write_poses(rest);
-    if let Some(e) = sink.poses_error.take() {
-        return Err(e);
-    }
-    let w = sink.poses.take().expect("no write error");
-    let frames = w.frames();
-    w.finish().and_then(|f| f.commit()).with_context(|| format!("{}: cannot write", a.out.display()))?;
-    debug_assert_eq!(frames, summary.frames);
-    println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), frames, sink.person_frames, model.info().name);
-    if sink.header.is_some_and(|h| h.camera_defaulted) {
-        println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
-    }
-    Ok(Streamed::Done)
+    Ok(done)
 }
 
 fn describe(path: PathBuf) -> Result<()> {
@@ -568,14 +461,14 @@ fn augment(a: AugmentArgs) -> Result<()> {
         bail!("nothing to do: give --preview PNG, --out FILE and/or --tracks2d FILE");
     }
     let cfg = augment_config(&a.config)?;
-    let motions = data::load_motions(&a.data, a.threads)?;
+    let motions = potr3d_augment::dataset::load_motions(&a.data, a.threads)?;
     let frames: usize = motions.iter().map(|m| m.frames.len()).sum();
     println!("{} motions, {} frames at 30 fps", motions.len(), frames);
     let gen = potr3d_augment::Generator::new(cfg.clone(), motions, a.seed)?;
     let clips = gen.clips(a.start, a.count, a.threads)?;
     if let Some(p) = &a.preview {
         let shown = &clips[..clips.len().min(6)];
-        let canvas = potr3d_augment::preview::render(shown);
+        let canvas = potr3d_render::clips::render(shown);
         write_atomic(p, &canvas.to_png()).with_context(|| format!("{}: cannot write", p.display()))?;
         println!("wrote {} ({} clips drawn)", p.display(), shown.len());
     }
@@ -598,66 +491,16 @@ fn augment(a: AugmentArgs) -> Result<()> {
     Ok(())
 }
 
-fn train_config(path: &Option<PathBuf>) -> Result<potr3d_model::trainer::TrainConfig> {
-    use potr3d_model::trainer::TrainConfig;
-    let Some(p) = path else { return Ok(TrainConfig::default()) };
-    let text = std::fs::read_to_string(p).with_context(|| format!("{}: cannot read", p.display()))?;
-    if let Ok(cfg) = serde_json::from_str::<TrainConfig>(&text) {
-        return Ok(cfg);
-    }
-    let model = Config::from_json(&text).with_context(|| format!("{}: neither a training config nor a model config", p.display()))?;
-    Ok(TrainConfig { model, ..TrainConfig::default() })
-}
-
-fn plot_run(dir: &std::path::Path) -> Result<()> {
-    use potr3d_core::plot::{line_plot, Series};
-    let text = std::fs::read_to_string(dir.join("log.jsonl")).unwrap_or_default();
-    let (mut train, mut val, mut val_rel, mut val_pa) = (vec![], vec![], vec![], vec![]);
-    let mut ema: Option<f64> = None;
-    for line in text.lines() {
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(line) else { continue };
-        let step = v["step"].as_f64().unwrap_or(0.0);
-        if let Some(m) = v["val"]["mpjpe_abs_mm"].as_f64() {
-            val.push((step, m));
-            if let Some(r) = v["val"]["mpjpe_rel_mm"].as_f64() {
-                val_rel.push((step, r));
-            }
-            if let Some(r) = v["val"]["pa_mpjpe_mm"].as_f64() {
-                val_pa.push((step, r));
-            }
-        } else if let Some(m) = v["mpjpe_mm"].as_f64() {
-            let e = ema.map_or(m, |e| 0.98 * e + 0.02 * m);
-            ema = Some(e);
-            train.push((step, e));
-        }
-    }
-    let c = line_plot(
-        "mpjpe (mm)",
-        "step",
-        &[
-            Series { label: "train (ema)", colour: [0, 90, 200], points: &train },
-            Series { label: "validation abs", colour: [220, 30, 30], points: &val },
-            Series { label: "validation rel", colour: [20, 150, 60], points: &val_rel },
-            Series { label: "validation PA", colour: [150, 60, 200], points: &val_pa },
-        ],
-        720,
-        420,
-    );
-    let p = dir.join("loss.png");
-    write_atomic(&p, &c.to_png()).with_context(|| format!("{}: cannot write", p.display()))
-}
-
 fn train(a: TrainArgs) -> Result<()> {
-    use potr3d_model::trainer::{LogLine, Trainer};
-    let mut cfg = train_config(&a.config)?;
+    let mut cfg = potr3d_train::load_train_config(a.config.as_deref())?;
     if let Some(s) = a.steps {
         cfg.steps = s;
     }
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
-    let motions = data::load_motions(&a.data, cfg.threads)?;
-    let mut t = Trainer::open(cfg.clone(), motions, &a.out, a.resume)?;
+    let motions = potr3d_augment::dataset::load_motions(&a.data, cfg.threads)?;
+    let mut t = potr3d_train::Trainer::open(cfg.clone(), motions, &a.out, a.resume)?;
     println!(
         "{} {} at step {} of {} ({} parameters); run folder {}",
         if t.step > 0 { "resuming" } else { "training" },
@@ -667,52 +510,40 @@ fn train(a: TrainArgs) -> Result<()> {
         t.model.lifter.param_count(),
         a.out.display()
     );
-    let end = a.max_steps_now.map_or(cfg.steps, |m| (t.step + m).min(cfg.steps));
-    let bar = ProgressBar::new(cfg.steps)
-        .with_style(ProgressStyle::with_template("step {pos}/{len} [{bar:30}] {msg} {per_sec} ETA {eta}").expect("template"));
-    bar.set_position(t.step);
-    let started = std::time::Instant::now();
-    while t.step < end {
-        let t0 = std::time::Instant::now();
-        let st = t.train_one()?;
-        let dt = t0.elapsed().as_secs_f64();
-        t.append_log(&LogLine::Step {
-            step: t.step,
-            loss: st.loss,
-            mpjpe_mm: st.mpjpe_m * 1e3,
-            mpjve_mm: st.mpjve_m * 1e3,
-            lr: cfg.lr_at(t.step - 1),
-            grad_norm: st.grad_norm,
-            step_s: dt,
-        })?;
-        bar.set_position(t.step);
-        bar.set_message(format!("loss {:.4} mpjpe {:.0} mm", st.loss, st.mpjpe_m * 1e3));
-        if t.step % cfg.val_every == 0 || t.step == cfg.steps {
-            let (m, probe) = t.validate()?;
-            t.append_log(&LogLine::Val { step: t.step, val: m, probe: Some(probe) })?;
-            let score = cfg.best_by.value(&m);
-            if score < t.best_val_mm {
-                t.best_val_mm = score;
-                t.save_best()?;
-            }
-            bar.println(format!(
-                "step {}: validation MPJPE abs {:.1} rel {:.1} PA {:.1} mm, shoulder/hip width {:.2}/{:.2}, PCK_abs {:.1} %; wrist probe {:.0} mm (others {:.0}); {:?} {:.1} (best {:.1})",
-                t.step, m.mpjpe_abs_mm, m.mpjpe_rel_mm, m.pa_mpjpe_mm, m.shoulder_ratio, m.hip_ratio, m.pck_abs, probe.wrist_mm, probe.others_mm, cfg.best_by, score, t.best_val_mm
-            ));
-        }
-        if t.step % cfg.checkpoint_every == 0 || t.step == end {
-            t.save_checkpoint()?;
-            plot_run(&a.out)?;
-        }
-    }
-    bar.finish_and_clear();
+    let done = potr3d_train::run(&mut t, potr3d_train::RunOptions { max_steps_now: a.max_steps_now })?;
     println!(
         "stopped at step {} of {} after {:.0} s; checkpoint {}",
-        t.step,
+        done.step,
         cfg.steps,
-        started.elapsed().as_secs_f64(),
+        done.seconds,
         a.out.join("last.ckpt.safetensors").display()
     );
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn eval(
+    model: PathBuf,
+    data: PathBuf,
+    train_data: Option<PathBuf>,
+    protocol: potr3d_eval::Protocol,
+    clips: usize,
+    seed: u64,
+    views: usize,
+    out: Option<PathBuf>,
+) -> Result<()> {
+    if clips == 0 || views == 0 {
+        bail!("--clips and --views must be positive");
+    }
+    let train_dir = match train_data {
+        Some(p) => p,
+        None => potr3d_eval::protocols::default_train_dir(&data, protocol)?,
+    };
+    let r = potr3d_eval::evaluate(&model, &data, &train_dir, protocol, clips, seed, views)?;
+    print!("{}", potr3d_eval::markdown(&r));
+    if let Some(p) = out {
+        write_atomic(&p, &serde_json::to_vec_pretty(&r)?).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
     Ok(())
 }
 

@@ -4,8 +4,8 @@
 //! end. Data: procedural BVH files (CMU MotionBuilder joint names) written here.
 
 use potr3d_core::rng::Rng;
-use potr3d_model::trainer::{TrainConfig, Trainer};
 use potr3d_model::Config;
+use potr3d_train::{TrainConfig, Trainer};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -17,10 +17,10 @@
 //! Every random choice of clip `i` comes from `Rng::stream(seed, i)`: the same seed gives
 //! bit-identical clips on any thread count.
 
+pub mod dataset;
 pub mod geometry;
 pub mod group;
 pub mod occlusion;
-pub mod preview;
 pub mod scene;
 
 use potr3d_core::camera::{ImageSize, Intrinsics};

@@ -164,18 +164,3 @@ fn empty_slots_are_masked_and_switches_turn_things_off() {
     // And some occluded joints were dropped (confidence 0, so masked).
     assert!(on.iter().any(|c| (0..c.visibility.len()).any(|i| c.visibility[i] == Visibility::OccludedByOther && c.confidence[i] == 0.0)));
 }
-
-#[test]
-fn the_preview_draws_every_clip() {
-    let clips = generator(AugmentConfig { persons_min: 2, ..AugmentConfig::default() }, 5).clips(0, 3, 1).unwrap();
-    let canvas = potr3d_augment::preview::render(&clips);
-    assert_eq!(canvas.height, 3 * (420 + 12) + 12);
-    // Each person's colour appears on the picture.
-    for n in 0..clips[0].persons {
-        let colour = potr3d_core::canvas::person_colour(n as i64 + 1);
-        assert!(canvas.pixels.contains(&colour), "person {n} not drawn");
-    }
-    if let Ok(path) = std::env::var("POTR3D_PREVIEW_OUT") {
-        std::fs::write(path, canvas.to_png()).unwrap();
-    }
-}

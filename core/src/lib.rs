@@ -4,15 +4,12 @@
 //! Both the candle side (model, exporter, trainer) and the tract runtime depend on this crate,
 //! and it depends on neither, so the runtime never links candle.
 
-pub mod baselines;
 pub mod batch;
 pub mod camera;
-pub mod canvas;
 pub mod clip;
 pub mod coco;
 pub mod formats;
 pub mod metrics;
-pub mod plot;
 pub mod rng;
 pub mod skeleton;
 pub mod synthetic;

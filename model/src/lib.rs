@@ -11,9 +11,6 @@ pub mod fast;
 pub mod graph;
 pub mod init;
 pub mod lifter;
-pub mod loss;
-pub mod train;
-pub mod trainer;
 
 pub use candle_graph::CandleGraph;
 pub use config::Config;

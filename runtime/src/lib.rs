@@ -6,8 +6,10 @@
 //! frame at a time in constant memory, and [`Model::run`] runs one raw batch.
 
 mod lift;
+mod lift_file;
 
 pub use lift::{LiftOptions, LiftStream, TooManyPersons};
+pub use lift_file::{lift_tracks2d_file, FileLift, FileLiftError, FileLiftSummary, Streamed};
 
 use potr3d_core::batch::InputBatch;
 use prost::Message;

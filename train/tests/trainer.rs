@@ -3,8 +3,8 @@
 
 use potr3d_augment::Sequence;
 use potr3d_core::synthetic::walker_pose;
-use potr3d_model::trainer::{TrainConfig, Trainer};
 use potr3d_model::{Config, Lifter};
+use potr3d_train::{TrainConfig, Trainer};
 
 fn motions() -> Vec<Sequence> {
     (0..40)
@@ -79,13 +79,13 @@ fn two_thousand_steps_straight_equal_one_thousand_resumed_twice() {
 
 #[test]
 fn validation_uses_whole_held_out_motions() {
-    let (train, val) = potr3d_model::trainer::split_motions(motions(), 0.25);
+    let (train, val) = potr3d_train::trainer::split_motions(motions(), 0.25);
     assert!(!train.is_empty() && !val.is_empty());
     for v in &val {
         assert!(train.iter().all(|t| t.name != v.name));
     }
     // The split is a function of the names only.
-    let (train2, _) = potr3d_model::trainer::split_motions(motions().into_iter().rev().collect(), 0.25);
+    let (train2, _) = potr3d_train::trainer::split_motions(motions().into_iter().rev().collect(), 0.25);
     let mut a: Vec<_> = train.iter().map(|m| m.name.clone()).collect();
     let mut b: Vec<_> = train2.iter().map(|m| m.name.clone()).collect();
     a.sort();
@@ -97,7 +97,7 @@ fn validation_uses_whole_held_out_motions() {
 /// last line. Resuming puts the folder back to the checkpoint's state.
 #[test]
 fn resume_cleans_what_a_killed_run_left() {
-    use potr3d_model::trainer::LogLine;
+    use potr3d_train::trainer::LogLine;
     let dir = std::env::temp_dir().join(format!("potr3d-trainer-recover-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let mut t = Trainer::open(config(20), motions(), &dir, false).unwrap();

@@ -2,8 +2,8 @@
 //! views of the 3D skeletons, each person in the colour of its id everywhere. Written as an
 //! animated GIF, or as a folder of PNGs.
 
-use anyhow::{bail, Context, Result};
-use potr3d_core::canvas::{person_colour, Canvas, Rgb};
+use crate::canvas::{person_colour, Canvas, Rgb};
+use crate::{RenderError, Result};
 use potr3d_core::formats::{write_atomic, Poses3dFile, Tracks2d};
 use potr3d_core::BODY15;
 use std::path::Path;
@@ -128,7 +128,7 @@ fn frames_to_render(n: usize) -> Vec<usize> {
 /// Renders to `out`: an animated GIF when it ends in `.gif`, otherwise a folder of PNGs.
 pub fn render(tracks: &Tracks2d, poses: &Poses3dFile, out: &Path, threshold: f32) -> Result<usize> {
     if tracks.frames.len() != poses.frames.len() {
-        bail!("render: {} input frames but {} output frames", tracks.frames.len(), poses.frames.len());
+        return Err(RenderError::Mismatch(format!("{} input frames but {} output frames", tracks.frames.len(), poses.frames.len())));
     }
     let b = bounds(poses);
     let picks = frames_to_render(tracks.frames.len());
@@ -140,8 +140,8 @@ pub fn render(tracks: &Tracks2d, poses: &Poses3dFile, out: &Path, threshold: f32
         let height = PANEL + 2 * GAP;
         let mut bytes = Vec::new();
         {
-            let mut enc = gif::Encoder::new(&mut bytes, width as u16, height as u16, &flat).context("gif encoder")?;
-            enc.set_repeat(gif::Repeat::Infinite).context("gif encoder")?;
+            let mut enc = gif::Encoder::new(&mut bytes, width as u16, height as u16, &flat).map_err(|e| RenderError::Gif(e.to_string()))?;
+            enc.set_repeat(gif::Repeat::Infinite).map_err(|e| RenderError::Gif(e.to_string()))?;
             let step = if picks.len() > 1 { picks[1] - picks[0] } else { 1 };
             let delay = ((100.0 * step as f32 / tracks.fps).round() as u16).max(2);
             for &fi in &picks {
@@ -149,16 +149,16 @@ pub fn render(tracks: &Tracks2d, poses: &Poses3dFile, out: &Path, threshold: f32
                 let idx: Vec<u8> = canvas.pixels.iter().map(|p| pal.iter().position(|q| q == p).unwrap_or(0) as u8).collect();
                 let mut frame = gif::Frame::from_indexed_pixels(width as u16, height as u16, idx, None);
                 frame.delay = delay;
-                enc.write_frame(&frame).context("gif frame")?;
+                enc.write_frame(&frame).map_err(|e| RenderError::Gif(e.to_string()))?;
             }
         }
-        write_atomic(out, &bytes).with_context(|| format!("{}: cannot write", out.display()))?;
+        write_atomic(out, &bytes).map_err(|e| RenderError::file(out, "cannot write", e))?;
     } else {
-        std::fs::create_dir_all(out).with_context(|| format!("{}: cannot create the folder", out.display()))?;
+        std::fs::create_dir_all(out).map_err(|e| RenderError::file(out, "cannot create the folder", e))?;
         for &fi in &picks {
             let canvas = draw(tracks, poses, fi, &b, threshold);
             let path = out.join(format!("frame_{:06}.png", tracks.frames[fi].frame));
-            write_atomic(&path, &canvas.to_png()).with_context(|| format!("{}: cannot write", path.display()))?;
+            write_atomic(&path, &canvas.to_png()).map_err(|e| RenderError::file(&path, "cannot write", e))?;
         }
     }
     Ok(picks.len())

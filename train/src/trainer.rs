@@ -9,154 +9,19 @@
 //! stream and its dropout masks come from `Rng::stream(seed, s)`, so a run resumed from a
 //! checkpoint continues exactly as if it had never stopped.
 
-use crate::train::{train_step_with, AdamW, AdamWConfig, StepOptions, StepStats, TrainBatch, TrainableLifter};
-use crate::{CandleGraph, Config, Lifter, LifterInputs, ModelError, Result};
+use crate::config::TrainConfig;
+use crate::probe::{sensitivity_probe, Probe};
+use crate::step::{train_step_with, AdamW, AdamWConfig, StepOptions, StepStats, TrainBatch, TrainableLifter};
+use crate::{Result, TrainError};
 use candle_core::{Device, Tensor};
-use potr3d_augment::{AugmentConfig, Generator, Sequence};
+use potr3d_augment::{Generator, Sequence};
 use potr3d_core::formats::write_atomic;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
 use potr3d_core::rng::{name_hash, Rng};
+use potr3d_model::{CandleGraph, Lifter};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrainConfig {
-    pub model: Config,
-    /// Frames and person slots are taken from the model config.
-    pub augment: AugmentConfig,
-    pub seed: u64,
-    pub steps: u64,
-    pub batch: usize,
-    pub lr: f64,
-    pub weight_decay: f64,
-    pub warmup_steps: u64,
-    /// The cosine schedule decays to lr * min_lr_ratio at the last step.
-    pub min_lr_ratio: f64,
-    /// Weight of MPJVE in the loss.
-    pub lambda: f64,
-    /// Extra weight of the root joint.
-    pub root_weight: f64,
-    /// Weight of the root-relative MPJPE term added to the loss.
-    #[serde(default = "default_rel_weight")]
-    pub rel_weight: f64,
-    /// Clip the global gradient norm to this (0: off).
-    pub clip: f64,
-    /// Which loss (absent in configs made before it existed: the absolute one).
-    #[serde(default)]
-    pub loss: LossKind,
-    /// Which validation figure chooses `best.safetensors` (absent: the absolute MPJPE).
-    #[serde(default)]
-    pub best_by: BestBy,
-    /// Share of motion files held out for validation (whole files, never frames of a training clip).
-    pub val_fraction: f64,
-    pub val_clips: usize,
-    pub val_every: u64,
-    pub checkpoint_every: u64,
-    /// Threads of the clip generator.
-    pub threads: usize,
-    /// Use the fused training executor when available.
-    pub fused: bool,
-}
-
-fn default_rel_weight() -> f64 {
-    1.0
-}
-
-/// The training loss.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LossKind {
-    /// MPJPE + lambda MPJVE in camera space (root-weighted) + rel_weight root-relative MPJPE.
-    #[default]
-    Absolute,
-    /// `loss::decoupled_loss`: the pose and the root as separate terms (rel_weight unused).
-    Decoupled,
-}
-
-/// The validation figure the best checkpoint is chosen by (lower is better).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum BestBy {
-    /// MPJPE in camera space: improves with the root while the pose may collapse.
-    #[default]
-    MpjpeAbs,
-    /// Root-relative MPJPE plus PA-MPJPE: the pose itself.
-    Pose,
-}
-
-impl BestBy {
-    /// The figure (mm) to minimise.
-    pub fn value(self, m: &Metrics) -> f64 {
-        match self {
-            BestBy::MpjpeAbs => m.mpjpe_abs_mm,
-            BestBy::Pose => m.mpjpe_rel_mm + m.pa_mpjpe_mm,
-        }
-    }
-}
-
-impl Default for TrainConfig {
-    fn default() -> Self {
-        TrainConfig {
-            model: Config::default(),
-            augment: AugmentConfig::default(),
-            seed: 0,
-            steps: 20_000,
-            batch: 16,
-            lr: 1e-4,
-            weight_decay: 0.1,
-            warmup_steps: 500,
-            min_lr_ratio: 0.05,
-            lambda: 1.0,
-            root_weight: 1.0,
-            rel_weight: default_rel_weight(),
-            clip: 1.0,
-            loss: LossKind::Decoupled,
-            best_by: BestBy::Pose,
-            val_fraction: 0.1,
-            val_clips: 128,
-            val_every: 500,
-            checkpoint_every: 100,
-            threads: 2,
-            fused: true,
-        }
-    }
-}
-
-impl TrainConfig {
-    pub fn validate(&self) -> Result<()> {
-        self.model.validate()?;
-        let bad = |m: &str| Err(ModelError::Config(m.to_string()));
-        if self.batch == 0 || self.steps == 0 || self.val_every == 0 || self.checkpoint_every == 0 {
-            return bad("batch, steps, val_every and checkpoint_every must be positive");
-        }
-        let lr_ok = self.lr > 0.0 && self.lr < 1.0; // false for NaN too
-        if !lr_ok || !(0.0..=1.0).contains(&self.min_lr_ratio) || self.weight_decay < 0.0 {
-            return bad("lr in (0, 1), min_lr_ratio in [0, 1], weight_decay >= 0");
-        }
-        if !(0.0 < self.val_fraction && self.val_fraction < 1.0) || self.val_clips == 0 {
-            return bad("val_fraction in (0, 1) and val_clips > 0");
-        }
-        self.augment().validate().map_err(|e| ModelError::Config(e.to_string()))
-    }
-
-    /// The augmentation config with the model's clip shape.
-    pub fn augment(&self) -> AugmentConfig {
-        AugmentConfig { frames: self.model.t_max, persons_max: self.model.n_max, ..self.augment.clone() }
-    }
-
-    /// Linear warm-up, then cosine decay to lr * min_lr_ratio.
-    pub fn lr_at(&self, step: u64) -> f64 {
-        if step < self.warmup_steps {
-            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
-        }
-        let span = (self.steps.saturating_sub(self.warmup_steps)).max(1) as f64;
-        let p = ((step - self.warmup_steps) as f64 / span).min(1.0);
-        let min = self.lr * self.min_lr_ratio;
-        min + 0.5 * (self.lr - min) * (1.0 + (std::f64::consts::PI * p).cos())
-    }
-}
 
 /// Splits motions into (train, validation) by a hash of their name: whole files, stable across
 /// runs and machines.
@@ -187,57 +52,6 @@ pub enum LogLine {
     },
 }
 
-/// The input-sensitivity probe logged at each validation: on the first validation clips, every
-/// visible left wrist (joint 11) in the middle frame moved right by a quarter of its person's
-/// 2D height (about 0.4 m). A model that reads the pose moves the predicted wrist by about
-/// that much and the other joints far less; the collapsed models moved it 1 to 2 mm.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Probe {
-    /// Mean root-relative motion of the moved wrist (mm).
-    pub wrist_mm: f64,
-    /// Mean over the other joints of their root-relative motion (mm).
-    pub others_mm: f64,
-    /// Persons probed.
-    pub persons: usize,
-}
-
-/// Runs the [`Probe`] on `clips` (one batch).
-pub fn sensitivity_probe(lifter: &Lifter, clips: &[potr3d_augment::Clip], device: &Device) -> Result<Probe> {
-    const WRIST: usize = 11;
-    let k = potr3d_augment::K;
-    let b = TrainBatch::from_clips(clips, lifter.cfg.mask_threshold, device)?;
-    let mut kp: Vec<f32> = b.inputs.keypoints.flatten_all()?.to_vec1()?;
-    let mut probed = vec![];
-    for (ci, c) in clips.iter().enumerate() {
-        let t = c.t / 2;
-        for n in 0..c.persons {
-            let y = |j: usize| c.keypoint(t, n, j)[1];
-            let height = y(3).max(y(6)) - y(8);
-            if c.confidence[c.index_of(t, n, WRIST)] < lifter.cfg.mask_threshold || !(height > 0.0) {
-                continue;
-            }
-            kp[(((ci * c.t + t) * c.n + n) * k + WRIST) * 2] += 0.25 * height;
-            probed.push((ci, t, n, c.t, c.n));
-        }
-    }
-    let moved = LifterInputs { keypoints: Tensor::from_vec(kp, b.inputs.keypoints.dims(), device)?, ..b.inputs.clone() };
-    let run = |i: &LifterInputs<Tensor>| -> Result<Vec<f32>> {
-        Ok(lifter.forward(&mut CandleGraph::inference(device), i)?.joints_cam.flatten_all()?.to_vec1()?)
-    };
-    let (a, m) = (run(&b.inputs)?, run(&moved)?);
-    let (mut wrist, mut others) = (0f64, 0f64);
-    for &(ci, t, n, ct, cn) in &probed {
-        let base = ((ci * ct + t) * cn + n) * k * 3;
-        let d = |j: usize| -> f64 {
-            (0..3).map(|x| (((a[base + j * 3 + x] - a[base + x]) - (m[base + j * 3 + x] - m[base + x])) as f64).powi(2)).sum::<f64>().sqrt()
-        };
-        wrist += d(WRIST);
-        others += (1..k).filter(|&j| j != WRIST).map(d).sum::<f64>() / (k - 2) as f64;
-    }
-    let n = probed.len().max(1) as f64;
-    Ok(Probe { wrist_mm: 1e3 * wrist / n, others_mm: 1e3 * others / n, persons: probed.len() })
-}
-
 const CKPT: &str = "last.ckpt.safetensors";
 const BEST: &str = "best.safetensors";
 
@@ -258,16 +72,16 @@ impl Trainer {
     /// `resume` is set. On resume the stored config must match, except `steps`, which may grow.
     pub fn open(cfg: TrainConfig, motions: Vec<Sequence>, dir: &Path, resume: bool) -> Result<Self> {
         cfg.validate()?;
-        let file_err = |p: &Path, m: String| ModelError::File { path: p.display().to_string(), problem: m };
+        let file_err = |p: &Path, m: String| TrainError::File { path: p.display().to_string(), problem: m };
         std::fs::create_dir_all(dir).map_err(|e| file_err(dir, format!("cannot create the run folder: {e}")))?;
         let device = Device::Cpu;
         let (train_m, val_m) = split_motions(motions, cfg.val_fraction);
         if train_m.is_empty() || val_m.is_empty() {
-            return Err(ModelError::Config(format!("the split left {} training and {} validation motions", train_m.len(), val_m.len())));
+            return Err(TrainError::Config(format!("the split left {} training and {} validation motions", train_m.len(), val_m.len())));
         }
         let aug = cfg.augment();
-        let train = Generator::new(aug.clone(), train_m, cfg.seed).map_err(|e| ModelError::Config(e.to_string()))?;
-        let val = Generator::new(aug, val_m, cfg.seed ^ 0x5eed0fa1).map_err(|e| ModelError::Config(e.to_string()))?;
+        let train = Generator::new(aug.clone(), train_m, cfg.seed).map_err(|e| TrainError::Config(e.to_string()))?;
+        let val = Generator::new(aug, val_m, cfg.seed ^ 0x5eed0fa1).map_err(|e| TrainError::Config(e.to_string()))?;
         let ckpt = dir.join(CKPT);
         let cfg_path = dir.join("train.json");
         if ckpt.exists() && !resume {
@@ -299,7 +113,7 @@ impl Trainer {
     }
 
     fn load_checkpoint(cfg: TrainConfig, path: &Path, train: Generator, val: Generator, device: Device) -> Result<Self> {
-        let err = |m: String| ModelError::File { path: path.display().to_string(), problem: m };
+        let err = |m: String| TrainError::File { path: path.display().to_string(), problem: m };
         let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read: {e}")))?;
         let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(format!("not a checkpoint: {e}")))?;
         let meta = meta.metadata().clone().unwrap_or_default();
@@ -343,8 +157,8 @@ impl Trainer {
         meta.insert("train_config".to_string(), serde_json::to_string(&self.cfg).expect("config serialises"));
         let path = self.dir.join(CKPT);
         let bytes = safetensors::serialize(named.iter().map(|(k, v)| (k.as_str(), v)), Some(meta))
-            .map_err(|e| ModelError::File { path: path.display().to_string(), problem: e.to_string() })?;
-        write_atomic(&path, &bytes).map_err(|e| ModelError::File { path: path.display().to_string(), problem: e.to_string() })
+            .map_err(|e| TrainError::File { path: path.display().to_string(), problem: e.to_string() })?;
+        write_atomic(&path, &bytes).map_err(|e| TrainError::File { path: path.display().to_string(), problem: e.to_string() })
     }
 
     fn step_graph_rng(&self, step: u64) -> Rng {
@@ -356,7 +170,7 @@ impl Trainer {
         let clips = self
             .train
             .clips(self.step * self.cfg.batch as u64, self.cfg.batch, self.cfg.threads)
-            .map_err(|e| ModelError::Config(e.to_string()))?;
+            .map_err(|e| TrainError::Config(e.to_string()))?;
         let batch = TrainBatch::from_clips(&clips, self.cfg.model.mask_threshold, &self.device)?;
         let o = StepOptions {
             lr: self.cfg.lr_at(self.step),
@@ -368,7 +182,7 @@ impl Trainer {
         };
         let rng = self.step_graph_rng(self.step);
         let stats = if self.cfg.fused {
-            let mut g = crate::fast_graph_training(&self.device, rng);
+            let mut g = potr3d_model::fast_graph_training(&self.device, rng);
             train_step_with(&self.model, &mut self.opt, &batch, &mut g, o)?
         } else {
             let mut g = CandleGraph::training(&self.device, rng);
@@ -381,7 +195,7 @@ impl Trainer {
     /// Metrics on the fixed validation clips (dropout off), and the input-sensitivity probe on
     /// the first 16 of them.
     pub fn validate(&self) -> Result<(Metrics, Probe)> {
-        let clips = self.val.clips(0, self.cfg.val_clips, self.cfg.threads).map_err(|e| ModelError::Config(e.to_string()))?;
+        let clips = self.val.clips(0, self.cfg.val_clips, self.cfg.threads).map_err(|e| TrainError::Config(e.to_string()))?;
         let (all, _) = evaluate_clips(&self.model.lifter, &clips, &self.device, 16)?;
         let probe = sensitivity_probe(&self.model.lifter, &clips[..clips.len().min(16)], &self.device)?;
         Ok((all, probe))
@@ -389,7 +203,7 @@ impl Trainer {
 
     /// Saves the current weights as the best model.
     pub fn save_best(&self) -> Result<()> {
-        self.model.lifter.save(&self.dir.join(BEST))
+        Ok(self.model.lifter.save(&self.dir.join(BEST))?)
     }
 
     pub fn append_log(&self, line: &LogLine) -> Result<()> {
@@ -399,9 +213,9 @@ impl Trainer {
             .create(true)
             .append(true)
             .open(&path)
-            .map_err(|e| ModelError::File { path: path.display().to_string(), problem: e.to_string() })?;
+            .map_err(|e| TrainError::File { path: path.display().to_string(), problem: e.to_string() })?;
         writeln!(f, "{}", serde_json::to_string(line).expect("log line serialises"))
-            .map_err(|e| ModelError::File { path: path.display().to_string(), problem: e.to_string() })
+            .map_err(|e| TrainError::File { path: path.display().to_string(), problem: e.to_string() })
     }
 }
 
@@ -410,7 +224,7 @@ impl Trainer {
 /// line in `log.jsonl`, and log lines of steps after the checkpoint that the resumed run will
 /// do (and log) again. The log is rewritten atomically with only its whole lines up to `step`.
 pub fn recover_run_folder(dir: &Path, step: u64) -> Result<()> {
-    let file_err = |p: &Path, m: String| ModelError::File { path: p.display().to_string(), problem: m };
+    let file_err = |p: &Path, m: String| TrainError::File { path: p.display().to_string(), problem: m };
     let entries = std::fs::read_dir(dir).map_err(|e| file_err(dir, format!("cannot list the run folder: {e}")))?;
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().to_string();

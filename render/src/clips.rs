@@ -2,9 +2,9 @@
 //! sees, occluded and dropped joints marked) beside a top view of the scene (camera, field of
 //! view, fitted ground plane, every person's root path and middle-frame pose).
 
-use crate::geometry::{add, scale};
-use crate::{Clip, Visibility, K};
-use potr3d_core::canvas::{person_colour, Canvas, Rgb};
+use crate::canvas::{person_colour, Canvas, Rgb};
+use potr3d_augment::geometry::{add, scale};
+use potr3d_augment::{Clip, Visibility, K};
 use potr3d_core::BODY15;
 
 const PANEL: f32 = 420.0;

@@ -1,10 +1,11 @@
 //! Training pieces: batches from augmented clips, AdamW with saveable state, and one step.
 
 use crate::loss::{decoupled_loss, pose_loss};
-use crate::{CandleGraph, Config, Lifter, LifterInputs, Result};
+use crate::Result;
 use candle_core::{DType, Device, Tensor, Var};
 use potr3d_augment::Clip;
 use potr3d_core::rng::Rng;
+use potr3d_model::{CandleGraph, Config, Lifter, LifterInputs};
 use std::collections::HashMap;
 
 /// A training batch: model inputs, targets [B, T, N, K, 3] and the person mask [B, T, N].
@@ -172,13 +173,13 @@ pub struct StepOptions {
     pub clip: f64,
     /// Weight of the root-relative MPJPE term (absolute loss).
     pub rel_weight: f64,
-    pub loss: crate::trainer::LossKind,
+    pub loss: crate::config::LossKind,
 }
 
 impl Default for StepOptions {
     /// The absolute loss at lr 1e-4 with a gradient clip of 1.0 (the training benchmarks' step).
     fn default() -> Self {
-        StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0, loss: crate::trainer::LossKind::Absolute }
+        StepOptions { lr: 1e-4, lambda: 1.0, root_weight: 1.0, clip: 1.0, rel_weight: 1.0, loss: crate::config::LossKind::Absolute }
     }
 }
 
@@ -190,7 +191,7 @@ pub fn train_step(model: &TrainableLifter, opt: &mut AdamW, batch: &TrainBatch, 
 
 /// One training step on any candle-backed executor `g` (the reference one or a fused one):
 /// forward, loss, backward, gradient-norm clipping, AdamW update.
-pub fn train_step_with<G: crate::Graph<T = Tensor>>(
+pub fn train_step_with<G: potr3d_model::Graph<T = Tensor>>(
     model: &TrainableLifter,
     opt: &mut AdamW,
     batch: &TrainBatch,
@@ -201,8 +202,8 @@ pub fn train_step_with<G: crate::Graph<T = Tensor>>(
     let t0 = std::time::Instant::now();
     let out = model.lifter.forward(g, &batch.inputs)?;
     let (loss, p, v) = match loss {
-        crate::trainer::LossKind::Absolute => pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight, rel_weight)?,
-        crate::trainer::LossKind::Decoupled => decoupled_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight)?,
+        crate::config::LossKind::Absolute => pose_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight, rel_weight)?,
+        crate::config::LossKind::Decoupled => decoupled_loss(&out.joints_cam, &batch.target, &batch.mask, lambda, root_weight)?,
     };
     let t1 = std::time::Instant::now();
     let grads = loss.backward()?;

@@ -8,11 +8,11 @@
 //! - [`LinearLifter`]: a ridge least-squares map from the person's normalised 2D keypoints to its
 //!   root-relative 3D pose, fitted on training clips; the bar a network has to clear.
 
-use crate::camera::Intrinsics;
+use potr3d_core::camera::Intrinsics;
 
 /// Joints of body15.
 pub const K: usize = 15;
-use crate::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
+use potr3d_core::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
 
 /// The typical pelvis-to-thorax length the flat baseline assumes (metres).
 pub const TYPICAL_TORSO_M: f32 = 0.46;

@@ -835,8 +835,8 @@ mod model {
     use potr3d_augment::{AugmentConfig, Generator, Sequence};
     use potr3d_core::batch::InputBatch;
     use potr3d_core::synthetic::walker_pose;
-    use potr3d_model::train::{TrainBatch, TrainableLifter};
     use potr3d_model::{Config, Lifter, LifterInputs};
+    use potr3d_train::step::{TrainBatch, TrainableLifter};
 
     fn run(model: &Lifter, g: &mut impl Graph<T = Tensor>, inputs: &LifterInputs<Tensor>) -> (Vec<f32>, Vec<f32>) {
         let out = model.forward(g, inputs).unwrap();
@@ -900,8 +900,8 @@ mod model {
         // Both losses at once: the absolute one and the decoupled one the trainer uses.
         let grads = |g: &mut dyn FnMut(&LifterInputs<Tensor>) -> potr3d_model::LifterOutputs<Tensor>| {
             let out = g(&b.inputs);
-            let (absolute, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
-            let (decoupled, _, _) = potr3d_model::loss::decoupled_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap();
+            let (absolute, _, _) = potr3d_train::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
+            let (decoupled, _, _) = potr3d_train::loss::decoupled_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap();
             let loss = (absolute + decoupled).unwrap();
             (loss.to_scalar::<f32>().unwrap(), loss.backward().unwrap())
         };
@@ -973,7 +973,7 @@ mod model {
     #[test]
     #[ignore]
     fn time_training_step() {
-        use potr3d_model::train::{train_step_with, AdamW, StepOptions};
+        use potr3d_train::step::{train_step_with, AdamW, StepOptions};
         let steps: usize = std::env::var("POTR3D_BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(5);
         let paths = std::env::var("POTR3D_BENCH_PATHS").unwrap_or_else(|_| "both".into());
         let cfg = Config::default();

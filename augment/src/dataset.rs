@@ -1,13 +1,24 @@
-//! Loading motion capture folders for the data engine.
+//! Loading a folder of motion capture (`.bvh` files, any depth) as the [`Sequence`]s the
+//! generator draws from: body15 at 30 fps, on several threads, with a progress bar.
 
-use anyhow::{bail, Context, Result};
+use crate::Sequence;
 use indicatif::{ProgressBar, ProgressStyle};
-use potr3d_augment::Sequence;
 use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {problem}")]
+pub struct DatasetError {
+    pub path: String,
+    pub problem: String,
+}
+
+fn err(path: &Path, problem: impl Into<String>) -> DatasetError {
+    DatasetError { path: path.display().to_string(), problem: problem.into() }
+}
 
 /// Every `.bvh` file under `dir`, sorted, so the order (and with it every seeded draw) does not
 /// depend on the file system.
-pub fn bvh_files(dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn bvh_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     fn walk(d: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
         for e in std::fs::read_dir(d)? {
             let p = e?.path();
@@ -20,36 +31,36 @@ pub fn bvh_files(dir: &Path) -> Result<Vec<PathBuf>> {
         Ok(())
     }
     let mut out = vec![];
-    walk(dir, &mut out).with_context(|| format!("{}: cannot list motion files", dir.display()))?;
+    walk(dir, &mut out).map_err(|e| err(dir, format!("cannot list motion files: {e}")))?;
     out.sort();
     if out.is_empty() {
-        bail!("{}: no .bvh files found", dir.display());
+        return Err(err(dir, "no .bvh files found"));
     }
     Ok(out)
 }
 
-/// Loads every motion under `dir` as body15 at 30 fps, on `threads` threads, with a progress bar.
+/// Loads every motion under `dir` for training, on `threads` threads, with a progress bar.
 /// Refuses a folder inside `holdout`: that data is for evaluation only.
-pub fn load_motions(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
-    let canonical = dir.canonicalize().with_context(|| format!("{}: not found", dir.display()))?;
+pub fn load_motions(dir: &Path, threads: usize) -> Result<Vec<Sequence>, DatasetError> {
+    let canonical = dir.canonicalize().map_err(|e| err(dir, format!("not found: {e}")))?;
     if canonical.components().any(|c| c.as_os_str() == "holdout") {
-        bail!("{}: the holdout data is for evaluation only and is never used to make training clips", dir.display());
+        return Err(err(dir, "the holdout data is for evaluation only and is never used to make training clips"));
     }
     load_any(dir, threads)
 }
 
-/// [`load_motions`] without the holdout guard, for `potr3d eval` only.
-pub fn load_for_evaluation(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
+/// [`load_motions`] without the holdout guard, for evaluation only.
+pub fn load_for_evaluation(dir: &Path, threads: usize) -> Result<Vec<Sequence>, DatasetError> {
     load_any(dir, threads)
 }
 
-fn load_any(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
+fn load_any(dir: &Path, threads: usize) -> Result<Vec<Sequence>, DatasetError> {
     let files = bvh_files(dir)?;
     let bar = ProgressBar::new(files.len() as u64)
         .with_style(ProgressStyle::with_template("loading motion [{bar:30}] {pos}/{len} files {elapsed}").expect("template"));
     let threads = threads.clamp(1, files.len());
     let chunk = files.len().div_ceil(threads);
-    let results: Vec<Result<Vec<Sequence>>> = std::thread::scope(|s| {
+    let results: Vec<Result<Vec<Sequence>, DatasetError>> = std::thread::scope(|s| {
         let handles: Vec<_> = files
             .chunks(chunk)
             .map(|part| {
@@ -57,7 +68,7 @@ fn load_any(dir: &Path, threads: usize) -> Result<Vec<Sequence>> {
                 s.spawn(move || {
                     part.iter()
                         .map(|p| {
-                            let m = potr3d_mocap::load_body15(p, 30.0).with_context(|| format!("{}: cannot load", p.display()))?;
+                            let m = potr3d_mocap::load_body15(p, 30.0).map_err(|e| err(p, format!("cannot load: {e}")))?;
                             bar.inc(1);
                             Ok(Sequence { name: p.strip_prefix(dir).unwrap_or(p).display().to_string(), frames: m.joints })
                         })

@@ -5,8 +5,8 @@ use candle_core::Device;
 use potr3d_augment::{AugmentConfig, Generator, Sequence};
 use potr3d_core::rng::Rng;
 use potr3d_core::synthetic::walker_pose;
-use potr3d_model::train::{train_step, AdamW, AdamWConfig, StepOptions, TrainBatch, TrainableLifter};
 use potr3d_model::{CandleGraph, Config, Lifter};
+use potr3d_train::step::{train_step, AdamW, AdamWConfig, StepOptions, TrainBatch, TrainableLifter};
 
 fn tiny() -> Config {
     Config { name: "tiny".into(), dim: 16, heads: 2, layers: 1, t_max: 9, n_max: 2, dropout: 0.0, drop_path: 0.0, ..Config::default() }
@@ -32,7 +32,7 @@ fn every_parameter_receives_a_nonzero_gradient() {
     let b = batch(&cfg, 4);
     let mut g = CandleGraph::training(&dev, Rng::new(1));
     let out = model.lifter.forward(&mut g, &b.inputs).unwrap();
-    let (loss, _, _) = potr3d_model::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
+    let (loss, _, _) = potr3d_train::loss::pose_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0, 1.0).unwrap();
     let grads = loss.backward().unwrap();
     let mut missing = vec![];
     for (name, var) in &model.vars {

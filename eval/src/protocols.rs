@@ -8,14 +8,35 @@
 //!   its captured relative placement and seen by sampled cameras with the same detector-noise
 //!   model. Evaluation only: nothing here trains or tunes on it.
 
-use crate::data;
-use anyhow::{bail, Context, Result};
+use crate::baselines;
+use crate::{EvalError, Result};
+use potr3d_augment::dataset::{load_for_evaluation, load_motions};
 use potr3d_augment::{occlusion, AugmentConfig, Clip, Generator, Visibility, K};
-use potr3d_core::baselines;
 use potr3d_core::batch::InputBatch;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
 use potr3d_core::rng::Rng;
 use std::path::{Path, PathBuf};
+
+/// Where the evaluation clips come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// Clips of the validation split of the training data, default augmentation.
+    Val,
+    /// The validation motions seen from cameras outside the training ranges.
+    UnseenViews,
+    /// The real two-person interactions of `data/holdout/cmu-pairs`.
+    Holdout,
+}
+
+impl Protocol {
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Val => "val",
+            Protocol::UnseenViews => "unseen-views",
+            Protocol::Holdout => "holdout",
+        }
+    }
+}
 
 /// The fixed seed of every protocol's clips (the user's `--seed` is added to it).
 const PROTOCOL_SEED: u64 = 2023;
@@ -31,7 +52,7 @@ impl EvalModel {
         Ok(match ext {
             "onnx" => EvalModel::Onnx(potr3d_runtime::Model::load(path)?),
             "safetensors" => EvalModel::Candle(potr3d_model::Lifter::load(path, None, &candle_core::Device::Cpu)?),
-            _ => bail!("{}: expected a .onnx or .safetensors model", path.display()),
+            _ => return Err(EvalError::Invalid(format!("{}: expected a .onnx or .safetensors model", path.display()))),
         })
     }
     fn limits(&self) -> (usize, usize, f32) {
@@ -81,13 +102,13 @@ fn holdout_pairs(motions: Vec<potr3d_augment::Sequence>) -> Result<Vec<Pair>> {
         }
     }
     if out.is_empty() {
-        bail!("no subject pairs (SS_TT.bvh with (SS+1)_TT.bvh) found");
+        return Err(EvalError::Invalid("no subject pairs (SS_TT.bvh with (SS+1)_TT.bvh) found".into()));
     }
     Ok(out)
 }
 
 fn holdout_clips(cfg: &AugmentConfig, dir: &Path, views: usize, seed: u64) -> Result<Vec<Clip>> {
-    let pairs = holdout_pairs(data::load_for_evaluation(dir, 2)?)?;
+    let pairs = holdout_pairs(load_for_evaluation(dir, 2)?)?;
     let mut clips = vec![];
     let cfg = AugmentConfig { persons_min: 2, persons_max: 2, ..cfg.clone() };
     let mut index = 0u64;
@@ -174,8 +195,9 @@ fn fit_baselines(
     threshold: f32,
     seed: u64,
 ) -> Result<(baselines::MeanPose, baselines::LinearLifter, usize)> {
-    let motions = data::load_motions(train_dir, 2).with_context(|| "the baselines are fitted on the training split: pass --train-data")?;
-    let (train, _) = potr3d_model::trainer::split_motions(motions, potr3d_model::trainer::TrainConfig::default().val_fraction);
+    let motions = load_motions(train_dir, 2)
+        .map_err(|e| EvalError::context("the baselines are fitted on the training split: pass --train-data", e))?;
+    let (train, _) = potr3d_train::trainer::split_motions(motions, potr3d_train::TrainConfig::default().val_fraction);
     let clips = Generator::new(base.clone(), train, seed ^ 0xba5e)?.clips(0, BASELINE_FIT_CLIPS, 2)?;
     let mut samples = vec![];
     for c in &clips {
@@ -189,8 +211,9 @@ fn fit_baselines(
         }
     }
     let poses: Vec<Pose> = samples.iter().map(|s| s.2).collect();
-    let mean = baselines::MeanPose::fit(&poses).context("no person-frame to fit the mean pose on")?;
-    let linear = baselines::LinearLifter::fit(&samples, LINEAR_RIDGE).context("the linear lifter's normal equations are singular")?;
+    let mean = baselines::MeanPose::fit(&poses).ok_or_else(|| EvalError::Invalid("no person-frame to fit the mean pose on".into()))?;
+    let linear = baselines::LinearLifter::fit(&samples, LINEAR_RIDGE)
+        .ok_or_else(|| EvalError::Invalid("the linear lifter's normal equations are singular".into()))?;
     Ok((mean, linear, samples.len()))
 }
 
@@ -198,7 +221,7 @@ pub fn evaluate(
     model_path: &Path,
     data_dir: &Path,
     train_dir: &Path,
-    protocol: &str,
+    protocol: Protocol,
     clips_n: usize,
     seed: u64,
     views: usize,
@@ -208,21 +231,20 @@ pub fn evaluate(
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
     let clips = match protocol {
-        "val" | "unseen-views" => {
-            let motions = data::load_motions(data_dir, 2)?;
-            let (_, val) = potr3d_model::trainer::split_motions(motions, potr3d_model::trainer::TrainConfig::default().val_fraction);
-            let cfg = if protocol == "val" { base.clone() } else { unseen_views(&base) };
+        Protocol::Val | Protocol::UnseenViews => {
+            let motions = load_motions(data_dir, 2)?;
+            let (_, val) = potr3d_train::trainer::split_motions(motions, potr3d_train::TrainConfig::default().val_fraction);
+            let cfg = if protocol == Protocol::Val { base.clone() } else { unseen_views(&base) };
             Generator::new(cfg, val, seed)?.clips(0, clips_n, 2)?
         }
-        "holdout" => holdout_clips(&base, data_dir, views, seed)?,
-        other => bail!("unknown protocol {other}: use val, unseen-views or holdout"),
+        Protocol::Holdout => holdout_clips(&base, data_dir, views, seed)?,
     };
     let (mean_pose, linear, fitted_on) = fit_baselines(train_dir, &base, threshold, seed)?;
     let (mut all, mut occ) = (MetricSums::default(), MetricSums::default());
     let (mut flat_s, mut mean_s, mut lin_s) = (MetricSums::default(), MetricSums::default(), MetricSums::default());
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
-        let pred = model.run(&clip_batch(c)).with_context(|| format!("clip {}", c.index))?;
+        let pred = model.run(&clip_batch(c)).map_err(|e| EvalError::context(format!("clip {}", c.index), e))?;
         for n in 0..c.persons {
             let at = |t: usize, k: usize| {
                 let i = ((t * c.n + n) * K + k) * 3;
@@ -255,7 +277,7 @@ pub fn evaluate(
     }
     bar.finish_and_clear();
     Ok(EvalReport {
-        protocol: protocol.into(),
+        protocol: protocol.name().into(),
         model: model_path.display().to_string(),
         clips: clips.len(),
         all: all.summary(),
@@ -296,37 +318,18 @@ pub fn markdown(r: &EvalReport) -> String {
     )
 }
 
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    model: PathBuf,
-    data: PathBuf,
-    train_data: Option<PathBuf>,
-    protocol: String,
-    clips: usize,
-    seed: u64,
-    views: usize,
-    out: Option<PathBuf>,
-) -> Result<()> {
-    if clips == 0 || views == 0 {
-        bail!("--clips and --views must be positive");
+/// The training data the baselines are fitted on when none is given: the data itself, or for
+/// the holdout protocol the `train` folder beside `holdout/` (`../shared/data/holdout/cmu-pairs`
+/// -> `../shared/data/train`).
+pub fn default_train_dir(data: &Path, protocol: Protocol) -> Result<PathBuf> {
+    if protocol != Protocol::Holdout {
+        return Ok(data.to_path_buf());
     }
-    let train_dir = match (train_data, protocol.as_str()) {
-        (Some(p), _) => p,
-        (None, "holdout") => {
-            // ../shared/data/holdout/cmu-pairs -> ../shared/data/train
-            let guess = data.parent().and_then(|p| p.parent()).map(|p| p.join("train"));
-            match guess {
-                Some(g) if g.is_dir() => g,
-                _ => bail!("{}: the holdout protocol fits its baselines on training clips: pass --train-data", data.display()),
-            }
-        }
-        (None, _) => data.clone(),
-    };
-    let r = evaluate(&model, &data, &train_dir, &protocol, clips, seed, views)?;
-    print!("{}", markdown(&r));
-    if let Some(p) = out {
-        potr3d_core::formats::write_atomic(&p, &serde_json::to_vec_pretty(&r)?)
-            .with_context(|| format!("{}: cannot write", p.display()))?;
+    match data.parent().and_then(|p| p.parent()).map(|p| p.join("train")) {
+        Some(g) if g.is_dir() => Ok(g),
+        _ => Err(EvalError::Invalid(format!(
+            "{}: the holdout protocol fits its baselines on training clips: pass --train-data",
+            data.display()
+        ))),
     }
-    Ok(())
 }

@@ -7,9 +7,9 @@ use candle_core::{Device, Tensor};
 use potr3d_augment::{AugmentConfig, Generator, Sequence};
 use potr3d_core::rng::Rng;
 use potr3d_core::synthetic::walker_pose;
-use potr3d_model::train::{train_step_with, AdamW, AdamWConfig, StepOptions, TrainBatch, TrainableLifter};
-use potr3d_model::trainer::LossKind;
 use potr3d_model::{CandleGraph, Config, FastCandleGraph, Lifter, LifterInputs};
+use potr3d_train::step::{train_step_with, AdamW, AdamWConfig, StepOptions, TrainBatch, TrainableLifter};
+use potr3d_train::LossKind;
 
 fn dev() -> Device {
     Device::Cpu
@@ -39,7 +39,7 @@ fn clips(cfg: &Config, count: usize, seed: u64) -> Vec<potr3d_augment::Clip> {
 /// Root-relative MPJPE (m) of the model's inference on `b`.
 fn rel_error(lifter: &Lifter, b: &TrainBatch) -> f64 {
     let out = lifter.forward(&mut CandleGraph::inference(&dev()), &b.inputs).unwrap();
-    potr3d_model::loss::mpjpe_rel(&out.joints_cam, &b.target, &b.mask).unwrap().to_scalar::<f32>().unwrap() as f64
+    potr3d_train::loss::mpjpe_rel(&out.joints_cam, &b.target, &b.mask).unwrap().to_scalar::<f32>().unwrap() as f64
 }
 
 /// Trains `steps` steps on one fixed batch through the trainer's path (fused blocks, decoupled
@@ -98,8 +98,8 @@ fn the_trainer_path_fits_one_batch_and_reads_the_keypoints() {
 
     // The trainer's logged probe sees the same: the fitted model moves the wrist, the deaf one
     // does not.
-    let probe = potr3d_model::trainer::sensitivity_probe(&lifter, &cl, &dev()).unwrap();
-    let deaf_probe = potr3d_model::trainer::sensitivity_probe(&deaf, &cl, &dev()).unwrap();
+    let probe = potr3d_train::sensitivity_probe(&lifter, &cl, &dev()).unwrap();
+    let deaf_probe = potr3d_train::sensitivity_probe(&deaf, &cl, &dev()).unwrap();
     eprintln!("probe: fitted {probe:?}, zero embedding {deaf_probe:?}");
     assert!(probe.persons > 0 && probe.wrist_mm > 30.0 && probe.wrist_mm > probe.others_mm, "{probe:?}");
     assert!(deaf_probe.wrist_mm < 1.0, "{deaf_probe:?}");
@@ -144,7 +144,7 @@ fn gradient_check(flip: Option<&str>) -> (Vec<String>, usize) {
     let model = TrainableLifter::new(&lifter, &dev()).unwrap();
     let loss_of = |l: &Lifter| -> Tensor {
         let out = l.forward(&mut FastCandleGraph::inference(&dev()), &b.inputs).unwrap();
-        potr3d_model::loss::decoupled_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap().0
+        potr3d_train::loss::decoupled_loss(&out.joints_cam, &b.target, &b.mask, 1.0, 1.0).unwrap().0
     };
     let grads = loss_of(&model.lifter).backward().unwrap();
     let mut bad = vec![];
