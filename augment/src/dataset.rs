@@ -3,6 +3,7 @@
 
 use crate::Sequence;
 use indicatif::{ProgressBar, ProgressStyle};
+use potr3d_core::rng::name_hash;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
@@ -14,6 +15,17 @@ pub struct DatasetError {
 
 fn err(path: &Path, problem: impl Into<String>) -> DatasetError {
     DatasetError { path: path.display().to_string(), problem: problem.into() }
+}
+
+/// The share of motion files held out for validation by default (whole files): the trainer's
+/// validation and the evaluation protocols split the same way.
+pub const VAL_FRACTION: f64 = 0.1;
+
+/// Splits motions into (train, validation) by a hash of their name: whole files, stable across
+/// runs and machines.
+pub fn split_motions(motions: Vec<Sequence>, val_fraction: f64) -> (Vec<Sequence>, Vec<Sequence>) {
+    let cut = (val_fraction * 10_000.0) as u64;
+    motions.into_iter().partition(|m| name_hash(&m.name) % 10_000 >= cut)
 }
 
 /// Every `.bvh` file under `dir`, sorted, so the order (and with it every seeded draw) does not

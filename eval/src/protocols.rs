@@ -10,7 +10,7 @@
 
 use crate::baselines;
 use crate::{EvalError, Result};
-use potr3d_augment::dataset::{load_for_evaluation, load_motions};
+use potr3d_augment::dataset::{load_for_evaluation, load_motions, split_motions, VAL_FRACTION};
 use potr3d_augment::{occlusion, AugmentConfig, Clip, Generator, Visibility, K};
 use potr3d_core::batch::InputBatch;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
@@ -197,7 +197,7 @@ fn fit_baselines(
 ) -> Result<(baselines::MeanPose, baselines::LinearLifter, usize)> {
     let motions = load_motions(train_dir, 2)
         .map_err(|e| EvalError::context("the baselines are fitted on the training split: pass --train-data", e))?;
-    let (train, _) = potr3d_train::trainer::split_motions(motions, potr3d_train::TrainConfig::default().val_fraction);
+    let (train, _) = split_motions(motions, VAL_FRACTION);
     let clips = Generator::new(base.clone(), train, seed ^ 0xba5e)?.clips(0, BASELINE_FIT_CLIPS, 2)?;
     let mut samples = vec![];
     for c in &clips {
@@ -233,7 +233,7 @@ pub fn evaluate(
     let clips = match protocol {
         Protocol::Val | Protocol::UnseenViews => {
             let motions = load_motions(data_dir, 2)?;
-            let (_, val) = potr3d_train::trainer::split_motions(motions, potr3d_train::TrainConfig::default().val_fraction);
+            let (_, val) = split_motions(motions, VAL_FRACTION);
             let cfg = if protocol == Protocol::Val { base.clone() } else { unseen_views(&base) };
             Generator::new(cfg, val, seed)?.clips(0, clips_n, 2)?
         }

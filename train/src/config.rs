@@ -102,7 +102,7 @@ impl Default for TrainConfig {
             clip: 1.0,
             loss: LossKind::Decoupled,
             best_by: BestBy::Pose,
-            val_fraction: 0.1,
+            val_fraction: potr3d_augment::dataset::VAL_FRACTION,
             val_clips: 128,
             val_every: 500,
             checkpoint_every: 100,

@@ -18,7 +18,7 @@ pub mod trainer;
 pub use config::{load_train_config, BestBy, LossKind, TrainConfig};
 pub use probe::{sensitivity_probe, Probe};
 pub use run::{plot_run, run, RunOptions, RunSummary};
-pub use trainer::{evaluate_clips, recover_run_folder, split_motions, LogLine, Trainer};
+pub use trainer::{evaluate_clips, recover_run_folder, LogLine, Trainer};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {

@@ -14,21 +14,15 @@ use crate::probe::{sensitivity_probe, Probe};
 use crate::step::{train_step_with, AdamW, AdamWConfig, StepOptions, StepStats, TrainBatch, TrainableLifter};
 use crate::{Result, TrainError};
 use candle_core::{Device, Tensor};
+use potr3d_augment::dataset::split_motions;
 use potr3d_augment::{Generator, Sequence};
 use potr3d_core::formats::write_atomic;
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
-use potr3d_core::rng::{name_hash, Rng};
+use potr3d_core::rng::Rng;
 use potr3d_model::{CandleGraph, Lifter};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-
-/// Splits motions into (train, validation) by a hash of their name: whole files, stable across
-/// runs and machines.
-pub fn split_motions(motions: Vec<Sequence>, val_fraction: f64) -> (Vec<Sequence>, Vec<Sequence>) {
-    let cut = (val_fraction * 10_000.0) as u64;
-    motions.into_iter().partition(|m| name_hash(&m.name) % 10_000 >= cut)
-}
 
 /// One line of `log.jsonl`.
 #[derive(Debug, Clone, Serialize, Deserialize)]

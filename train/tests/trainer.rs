@@ -79,13 +79,13 @@ fn two_thousand_steps_straight_equal_one_thousand_resumed_twice() {
 
 #[test]
 fn validation_uses_whole_held_out_motions() {
-    let (train, val) = potr3d_train::trainer::split_motions(motions(), 0.25);
+    let (train, val) = potr3d_augment::dataset::split_motions(motions(), 0.25);
     assert!(!train.is_empty() && !val.is_empty());
     for v in &val {
         assert!(train.iter().all(|t| t.name != v.name));
     }
     // The split is a function of the names only.
-    let (train2, _) = potr3d_train::trainer::split_motions(motions().into_iter().rev().collect(), 0.25);
+    let (train2, _) = potr3d_augment::dataset::split_motions(motions().into_iter().rev().collect(), 0.25);
     let mut a: Vec<_> = train.iter().map(|m| m.name.clone()).collect();
     let mut b: Vec<_> = train2.iter().map(|m| m.name.clone()).collect();
     a.sort();
