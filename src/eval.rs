@@ -42,7 +42,7 @@ impl EvalModel {
     }
     fn run(&self, b: &InputBatch) -> Result<Vec<f32>> {
         Ok(match self {
-            EvalModel::Onnx(m) => m.run(b)?.0,
+            EvalModel::Onnx(m) => m.run(b)?.joints_cam,
             EvalModel::Candle(l) => l.infer(b, &candle_core::Device::Cpu)?.0,
         })
     }

@@ -13,7 +13,7 @@ mod common;
 use candle_core::Device;
 use common::{max_abs_diff, onnx_check, scratch, OrtModel};
 use potr3d_core::batch::InputBatch;
-use potr3d_export::{export_to_file, ExportOptions, Sabotage};
+use potr3d_export::{export_to_file, export_to_file_with_fault, ExportOptions, Sabotage};
 use potr3d_model::{Config, Lifter};
 use potr3d_runtime::Model;
 use prost::Message;
@@ -68,7 +68,7 @@ impl Diffs {
 /// Runs one batch through the three runtimes and measures their disagreement.
 fn compare(candle: &Lifter, tract: &Model, ort: &mut OrtModel, batch: &InputBatch) -> Diffs {
     let (cj, cr) = candle.infer(batch, &Device::Cpu).unwrap();
-    let (tj, tr) = tract.run(batch).unwrap();
+    let potr3d_runtime::RunOutput { joints_cam: tj, raw: tr } = tract.run(batch).unwrap();
     let (oj, or) = ort.run(batch);
     for v in [&cj, &tj, &oj] {
         assert!(v.iter().all(|x| x.is_finite()), "non-finite output");
@@ -79,9 +79,14 @@ fn compare(candle: &Lifter, tract: &Model, ort: &mut OrtModel, batch: &InputBatc
     }
 }
 
-fn export(lifter: &Lifter, dir: &Path, file: &str, sabotage: Sabotage) -> PathBuf {
+/// Exports through the production path, or with `fault` through the fault-injection one.
+fn export(lifter: &Lifter, dir: &Path, file: &str, fault: Option<Sabotage>) -> PathBuf {
     let path = dir.join(file);
-    export_to_file(lifter, &path, &ExportOptions { sabotage }).unwrap();
+    match fault {
+        None => export_to_file(lifter, &path, &ExportOptions::default()),
+        Some(sabotage) => export_to_file_with_fault(lifter, &path, &ExportOptions::default(), &sabotage),
+    }
+    .unwrap();
     path
 }
 
@@ -97,7 +102,7 @@ fn candle_tract_and_onnxruntime_agree() {
     let mut exported = vec![];
     for (ci, cfg) in configs().iter().enumerate() {
         let lifter = Lifter::random(cfg, 100 + ci as u64, &Device::Cpu).unwrap();
-        let path = export(&lifter, &dir, &format!("{}.onnx", cfg.name), Sabotage::default());
+        let path = export(&lifter, &dir, &format!("{}.onnx", cfg.name), None);
         let tract = Model::load(&path).unwrap();
         assert_eq!(tract.info().t_max, cfg.t_max);
         let mut ort = OrtModel::load(&path, 1);
@@ -159,7 +164,7 @@ fn disagreement(lifter: &Lifter, path: &Path) -> Diffs {
 fn negative_control_perturbed_weight_is_caught() {
     let dir = scratch("perturbed");
     let lifter = Lifter::random(&Config::default(), 5, &Device::Cpu).unwrap();
-    let good = export(&lifter, &dir, "good.onnx", Sabotage::default());
+    let good = export(&lifter, &dir, "good.onnx", None);
     assert!(disagreement(&lifter, &good).within_bounds(), "the unperturbed control must pass");
 
     // Change one number of one weight in the file: the first entry of a middle layer's MLP.
@@ -186,7 +191,7 @@ fn negative_control_perturbed_weight_is_caught() {
 fn negative_control_attention_on_the_wrong_axis_is_caught() {
     let dir = scratch("wrong-axis");
     let lifter = Lifter::random(&Config::default(), 6, &Device::Cpu).unwrap();
-    let bad = export(&lifter, &dir, "wrong_axis.onnx", Sabotage { attention_wrong_axis: true });
+    let bad = export(&lifter, &dir, "wrong_axis.onnx", Some(Sabotage { attention_wrong_axis: true }));
     let d = disagreement(&lifter, &bad);
     eprintln!("attention over the wrong axis: {d:?}");
     assert!(d.raw[0] > RAW_BOUND && d.raw[1] > RAW_BOUND, "a wrong attention axis went unnoticed: {d:?}");
@@ -199,7 +204,7 @@ fn negative_control_the_checker_refuses_a_broken_model() {
     let lifter =
         Lifter::random(&Config { name: "tiny".into(), dim: 16, heads: 2, layers: 1, t_max: 9, ..Config::default() }, 7, &Device::Cpu)
             .unwrap();
-    let good = export(&lifter, &dir, "good.onnx", Sabotage::default());
+    let good = export(&lifter, &dir, "good.onnx", None);
     onnx_check(&[&good]).expect("the good model passes");
     // Drop one initializer: a node now reads an undefined value.
     let mut model = tract_onnx::pb::ModelProto::decode(std::fs::read(&good).unwrap().as_slice()).unwrap();

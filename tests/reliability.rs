@@ -7,6 +7,7 @@
 #[path = "support/bvh.rs"]
 mod bvh;
 
+use potr3d_core::contract::{KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET, OPSET};
 use potr3d_runtime::Model;
 use prost::Message;
 use std::path::{Path, PathBuf};
@@ -443,20 +444,20 @@ fn model_corrupted_bytes() {
 #[test]
 fn model_metadata_missing() {
     let mut m = decode();
-    m.metadata_props.retain(|p| p.key != "potr3d.joints");
-    assert!(refused_model(&m).contains("metadata key potr3d.joints is missing: this is not a potr3d model"));
+    m.metadata_props.retain(|p| p.key != KEY_JOINTS);
+    assert!(refused_model(&m).contains(&format!("metadata key {KEY_JOINTS} is missing: this is not a potr3d model")));
     let mut m = decode();
     m.metadata_props.clear();
-    assert!(refused_model(&m).contains("metadata key potr3d.format_version is missing"));
+    assert!(refused_model(&m).contains(&format!("metadata key {KEY_FORMAT_VERSION} is missing")));
 }
 
 #[test]
 fn model_joint_set_disagrees_with_the_input() {
     let mut m = decode();
-    m.metadata_props.iter_mut().filter(|p| p.key == "potr3d.joint_set").for_each(|p| p.value = "coco17".into());
+    m.metadata_props.iter_mut().filter(|p| p.key == KEY_JOINT_SET).for_each(|p| p.value = "coco17".into());
     assert!(refused_model(&m).contains("unknown joint set coco17"));
     let mut m = decode();
-    for p in m.metadata_props.iter_mut().filter(|p| p.key == "potr3d.joints") {
+    for p in m.metadata_props.iter_mut().filter(|p| p.key == KEY_JOINTS) {
         p.value = p.value.replace("l_knee", "left_knee");
     }
     assert!(refused_model(&m).contains("the joints in the metadata disagree with the body15 joint set"));
@@ -478,7 +479,7 @@ fn model_unknown_op_is_named() {
 fn model_unsupported_opset() {
     let mut m = decode();
     m.opset_import.iter_mut().for_each(|o| o.version = 11);
-    assert!(refused_model(&m).contains("opset 11; potr3d exports opset 17"));
+    assert!(refused_model(&m).contains(&format!("opset 11; potr3d exports opset {OPSET}")));
 }
 
 #[test]

@@ -107,7 +107,7 @@ fn the_shipped_model_follows_a_moved_wrist_in_every_engine() {
     let candle = Lifter::load(&repo("models/potr3d.safetensors"), None, &dev).unwrap();
     let mut ort = OrtModel::load(&onnx, 1);
     let results = [
-        ("tract", wrist_check(&mut |b| tract.run(b).unwrap().0, &batch, frame)),
+        ("tract", wrist_check(&mut |b| tract.run(b).unwrap().joints_cam, &batch, frame)),
         ("onnxruntime", wrist_check(&mut |b| ort.run(b).0, &batch, frame)),
         ("candle", wrist_check(&mut |b| candle.infer(b, &dev).unwrap().0, &batch, frame)),
     ];
@@ -120,7 +120,7 @@ fn the_shipped_model_follows_a_moved_wrist_in_every_engine() {
     let (w, m) = deaf_model(&dir);
     let deaf_tract = potr3d_runtime::Model::load(&m).unwrap();
     let deaf_candle = Lifter::load(&w, None, &dev).unwrap();
-    let r1 = wrist_check(&mut |b| deaf_tract.run(b).unwrap().0, &batch, frame);
+    let r1 = wrist_check(&mut |b| deaf_tract.run(b).unwrap().joints_cam, &batch, frame);
     let r2 = wrist_check(&mut |b| deaf_candle.infer(b, &dev).unwrap().0, &batch, frame);
     eprintln!("negative control, zero embedding: wrist {:.2} mm (tract), {:.2} mm (candle)", r1.0 * 1e3, r2.0 * 1e3);
     assert!(!passes(r1) && !passes(r2));

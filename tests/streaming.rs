@@ -59,7 +59,7 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
         }
         if clip.n > 0 {
             let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
-            let (joints, _) = model.run(&batch)?;
+            let joints = model.run(&batch)?.joints_cam;
             for tt in 0..clip.t {
                 let ti = w.start + tt;
                 let Some(fi) = timeline.slots[ti] else { continue };

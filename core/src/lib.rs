@@ -10,6 +10,7 @@ pub mod camera;
 pub mod canvas;
 pub mod clip;
 pub mod coco;
+pub mod contract;
 pub mod formats;
 pub mod metrics;
 pub mod plot;

@@ -20,14 +20,7 @@ pub enum SymDim {
     Value(i64),
 }
 
-/// Deliberate faults that the equivalence suite must catch (its negative controls).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Sabotage {
-    /// Emit attention over the wrong axis: the sequence axis is swapped with the one before it
-    /// (SPST then attends over persons instead of joints, SJTT over joints instead of frames).
-    pub attention_wrong_axis: bool,
-}
-
+#[derive(Default)]
 pub struct OnnxGraph {
     nodes: Vec<pb::NodeProto>,
     initializers: Vec<pb::TensorProto>,
@@ -39,7 +32,8 @@ pub struct OnnxGraph {
     f32_consts: HashMap<u32, Value>,
     i64_consts: HashMap<Vec<i64>, Value>,
     counter: usize,
-    sabotage: Sabotage,
+    #[cfg(feature = "fault-injection")]
+    sabotage: crate::fault::Sabotage,
 }
 
 fn attr_int(name: &str, i: i64) -> pb::AttributeProto {
@@ -107,18 +101,15 @@ fn candle_values(t: &candle_core::Tensor) -> GResult<Vec<f32>> {
 }
 
 impl OnnxGraph {
-    pub fn new(sabotage: Sabotage) -> Self {
-        OnnxGraph {
-            nodes: vec![],
-            initializers: vec![],
-            inputs: vec![],
-            outputs: vec![],
-            params: HashMap::new(),
-            f32_consts: HashMap::new(),
-            i64_consts: HashMap::new(),
-            counter: 0,
-            sabotage,
-        }
+    /// An empty graph.
+    pub fn new() -> Self {
+        OnnxGraph::default()
+    }
+
+    /// An emitter that makes the faults of `sabotage` (negative controls only).
+    #[cfg(feature = "fault-injection")]
+    pub fn with_fault(sabotage: crate::fault::Sabotage) -> Self {
+        OnnxGraph { sabotage, ..OnnxGraph::new() }
     }
 
     pub fn input_f32(&mut self, name: &str, dims: &[SymDim]) -> Value {
@@ -355,15 +346,11 @@ impl Graph for OnnxGraph {
     }
 
     fn attention(&mut self, q: &Value, k: &Value, v: &Value, bias: Option<&Value>, heads: usize, dim: usize) -> GResult<Value> {
-        if !self.sabotage.attention_wrong_axis || bias.is_some() || q.rank < 3 {
-            return scaled_dot_product_attention(self, q, k, v, bias, heads, dim);
+        #[cfg(feature = "fault-injection")]
+        if self.sabotage.attention_wrong_axis && bias.is_none() && q.rank >= 3 {
+            return crate::fault::attention_wrong_axis(self, q, k, v, heads, dim);
         }
-        let r = q.rank;
-        let mut perm: Vec<usize> = (0..r).collect();
-        perm.swap(r - 3, r - 2);
-        let (q, k, v) = (self.transpose(q, &perm)?, self.transpose(k, &perm)?, self.transpose(v, &perm)?);
-        let out = scaled_dot_product_attention(self, &q, &k, &v, None, heads, dim)?;
-        self.transpose(&out, &perm)
+        scaled_dot_product_attention(self, q, k, v, bias, heads, dim)
     }
 }
 

@@ -4,31 +4,32 @@
 //! operation emits ONNX nodes instead of computing: the lifter's single `forward` is both
 //! executed (by `CandleGraph`) and emitted (here). [`export`] is the one place that builds the
 //! graph: it declares the inputs with symbolic B, T, N, runs the forward through the emitter,
-//! declares the outputs and writes the metadata.
+//! declares the outputs and writes the metadata. Every name, key and version it writes is
+//! [`potr3d_core::contract`]'s, which the runtime reads.
+//!
+//! With the `fault-injection` feature (for the equivalence suite's negative controls only),
+//! `export_with_fault` and `export_to_file_with_fault` emit a deliberately wrong graph.
 
 mod emit;
+#[cfg(feature = "fault-injection")]
+mod fault;
 pub mod metadata;
 
-pub use emit::{OnnxGraph, Sabotage, Value};
+pub use emit::{OnnxGraph, Value};
+#[cfg(feature = "fault-injection")]
+pub use fault::{export_to_file_with_fault, export_with_fault, Sabotage};
 pub use metadata::ModelMetadata;
+/// Re-exported for callers that report the opset of what they wrote.
+pub use potr3d_core::contract::OPSET;
 
+use potr3d_core::contract::{
+    DIM_BATCH, DIM_FRAMES, DIM_PERSONS, INPUT_CONFIDENCE, INPUT_IMAGE_SIZE, INPUT_INTRINSICS, INPUT_KEYPOINTS, IR_VERSION, OUTPUT_JOINTS,
+    OUTPUT_RAW,
+};
 use potr3d_model::{Lifter, LifterInputs};
 use prost::Message;
 use std::path::Path;
 use tract_onnx::pb;
-
-/// The opset the exporter targets: LayerNormalization exists (17) and Reduce* still take
-/// `axes` as an attribute (they take an input from 18; see STACK.md).
-pub const OPSET: i64 = 17;
-/// The IR version matching opset 17.
-pub const IR_VERSION: i64 = 8;
-
-pub const INPUT_KEYPOINTS: &str = "keypoints";
-pub const INPUT_CONFIDENCE: &str = "confidence";
-pub const INPUT_INTRINSICS: &str = "intrinsics";
-pub const INPUT_IMAGE_SIZE: &str = "image_size";
-pub const OUTPUT_JOINTS: &str = "joints_cam";
-pub const OUTPUT_RAW: &str = "raw";
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
@@ -40,22 +41,32 @@ pub enum ExportError {
     Write { path: String, source: std::io::Error },
 }
 
+/// Options of [`export`]. None exists yet: the struct keeps the signature stable for the first
+/// one. (The negative-control faults are not options; see the `fault-injection` feature.)
 #[derive(Debug, Clone, Default)]
-pub struct ExportOptions {
-    /// Deliberate faults, for the negative controls of the equivalence suite only.
-    pub sabotage: Sabotage,
-}
+#[non_exhaustive]
+pub struct ExportOptions {}
 
 /// Builds the ONNX model of `lifter`.
 pub fn export(lifter: &Lifter, opts: &ExportOptions) -> Result<pb::ModelProto, ExportError> {
+    build(lifter, opts, OnnxGraph::new())
+}
+
+/// Exports `lifter` and writes it to `path` atomically.
+pub fn export_to_file(lifter: &Lifter, path: &Path, opts: &ExportOptions) -> Result<pb::ModelProto, ExportError> {
+    write(export(lifter, opts)?, path)
+}
+
+/// The whole model of `lifter`, emitted through `g`.
+fn build(lifter: &Lifter, _opts: &ExportOptions, mut g: OnnxGraph) -> Result<pb::ModelProto, ExportError> {
     let cfg = &lifter.cfg;
     let k = cfg.joints() as i64;
-    let mut g = OnnxGraph::new(opts.sabotage.clone());
     // Inputs; B, T and N stay symbolic.
-    let b = || emit::SymDim::Param("B");
-    let t = || emit::SymDim::Param("T");
-    let n = || emit::SymDim::Param("N");
+    let b = || emit::SymDim::Param(DIM_BATCH);
+    let t = || emit::SymDim::Param(DIM_FRAMES);
+    let n = || emit::SymDim::Param(DIM_PERSONS);
     let fixed = emit::SymDim::Value;
+    // Declared in `contract::INPUTS` order: the runtime feeds the inputs by position.
     let inputs = LifterInputs {
         keypoints: g.input_f32(INPUT_KEYPOINTS, &[b(), t(), n(), fixed(k), fixed(2)]),
         confidence: g.input_f32(INPUT_CONFIDENCE, &[b(), t(), n(), fixed(k)]),
@@ -79,9 +90,8 @@ pub fn export(lifter: &Lifter, opts: &ExportOptions) -> Result<pb::ModelProto, E
     })
 }
 
-/// Exports `lifter` and writes it to `path` atomically.
-pub fn export_to_file(lifter: &Lifter, path: &Path, opts: &ExportOptions) -> Result<pb::ModelProto, ExportError> {
-    let model = export(lifter, opts)?;
+/// Writes `model` to `path` atomically and hands it back.
+fn write(model: pb::ModelProto, path: &Path) -> Result<pb::ModelProto, ExportError> {
     potr3d_core::formats::write_atomic(path, &model.encode_to_vec())
         .map_err(|source| ExportError::Write { path: path.display().to_string(), source })?;
     Ok(model)

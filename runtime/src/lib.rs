@@ -4,12 +4,19 @@
 //! The API is three calls: [`Model::load`], [`Model::info`] (describe) and [`Model::lift`]
 //! (tracked 2D keypoints in, metric 3D poses out); [`Model::lift_stream`] is the same lift a
 //! frame at a time in constant memory, and [`Model::run`] runs one raw batch.
+//!
+//! What it accepts (metadata keys, format version, opsets, ops, input and output names) is
+//! [`potr3d_core::contract`], which the exporter writes.
 
 mod lift;
 
 pub use lift::{LiftOptions, LiftStream, TooManyPersons};
 
 use potr3d_core::batch::InputBatch;
+use potr3d_core::contract::{
+    self, ACCEPTED_OPSETS, DIM_BATCH, DIM_FRAMES, DIM_PERSONS, FORMAT_VERSION, KEY_CONFIG, KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET,
+    KEY_MASK_THRESHOLD, KEY_NAME, KEY_N_MAX, KEY_PARAMETERS, KEY_PARENTS, KEY_T_MAX, OPS, OPSET, OUTPUTS,
+};
 use prost::Message;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
@@ -17,9 +24,6 @@ use std::path::{Component, Path};
 use std::sync::{Arc, Mutex};
 use tract_onnx::pb;
 use tract_onnx::prelude::*;
-
-/// The format version this runtime reads (metadata key `potr3d.format_version`).
-pub const FORMAT_VERSION: &str = "1";
 
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
@@ -69,8 +73,11 @@ const MAX_CACHED_PLANS: usize = 32;
 /// `typed` with B, T, N set to `shape`, optimised into a plan. tract panics become errors.
 fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<TypedRunnableModel>, String> {
     quietly(|| {
-        let subs: HashMap<Symbol, TDim> =
-            ["B", "T", "N"].iter().zip(shape).map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64))).collect();
+        let subs: HashMap<Symbol, TDim> = [DIM_BATCH, DIM_FRAMES, DIM_PERSONS]
+            .iter()
+            .zip(shape)
+            .map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64)))
+            .collect();
         typed
             .set_symbols(&subs)
             .and_then(|m| m.into_optimized())
@@ -88,32 +95,6 @@ const MAX_RANK: usize = 8;
 
 /// The most elements one initializer may declare (1 GiB of f32).
 const MAX_TENSOR_ELEMENTS: u64 = 1 << 28;
-
-/// The ops (default domain) that potr3d's exporter emits; a file with any other op was not
-/// made by it and is refused, naming the op.
-const KNOWN_OPS: &[&str] = &[
-    "Add",
-    "Sub",
-    "Mul",
-    "Div",
-    "MatMul",
-    "Reshape",
-    "Transpose",
-    "Slice",
-    "Shape",
-    "Concat",
-    "Expand",
-    "Softmax",
-    "ReduceMax",
-    "ReduceSum",
-    "GreaterOrEqual",
-    "Cast",
-    "Where",
-    "LayerNormalization",
-    "Erf",
-    "Sqrt",
-    "Identity",
-];
 
 fn meta<'a>(props: &'a [pb::StringStringEntryProto], key: &str) -> Option<&'a str> {
     props.iter().find(|p| p.key == key).map(|p| p.value.as_str())
@@ -196,20 +177,20 @@ impl Model {
     fn describe_proto(proto: &pb::ModelProto, bytes: &[u8]) -> std::result::Result<ModelInfo, String> {
         let props = &proto.metadata_props;
         let get = |k: &str| meta(props, k).ok_or_else(|| format!("metadata key {k} is missing: this is not a potr3d model"));
-        let version = get("potr3d.format_version")?;
+        let version = get(KEY_FORMAT_VERSION)?;
         if version != FORMAT_VERSION {
             return Err(format!("model format version {version}; this runtime reads version {FORMAT_VERSION}"));
         }
-        let opset = proto.opset_import.iter().find(|o| o.domain.is_empty() || o.domain == "ai.onnx").map(|o| o.version).unwrap_or(0);
-        if !(17..=18).contains(&opset) {
-            return Err(format!("opset {opset}; potr3d exports opset 17"));
+        let opset = proto.opset_import.iter().find(|o| contract::is_default_domain(&o.domain)).map(|o| o.version).unwrap_or(0);
+        if !ACCEPTED_OPSETS.contains(&opset) {
+            return Err(format!("opset {opset}; potr3d exports opset {OPSET}"));
         }
         let graph = proto.graph.as_ref().ok_or("the file has no graph")?;
         for n in &graph.node {
-            if !n.domain.is_empty() && n.domain != "ai.onnx" {
+            if !contract::is_default_domain(&n.domain) {
                 return Err(format!("node {} uses op {}::{} which potr3d does not export", n.name, n.domain, n.op_type));
             }
-            if !KNOWN_OPS.contains(&n.op_type.as_str()) {
+            if !OPS.contains(&n.op_type.as_str()) {
                 return Err(format!("node {} uses op {} which potr3d does not export", n.name, n.op_type));
             }
             for a in &n.attribute {
@@ -245,26 +226,26 @@ impl Model {
             serde_json::from_str(get(k)?).map_err(|e| format!("metadata {k}: {e}"))
         };
         let number = |k: &str| -> std::result::Result<f64, String> { get(k)?.parse::<f64>().map_err(|e| format!("metadata {k}: {e}")) };
-        let joints: Vec<String> = serde_json::from_value(json("potr3d.joints")?).map_err(|e| format!("metadata potr3d.joints: {e}"))?;
-        let parents: Vec<i32> = serde_json::from_value(json("potr3d.parents")?).map_err(|e| format!("metadata potr3d.parents: {e}"))?;
+        let joints: Vec<String> = serde_json::from_value(json(KEY_JOINTS)?).map_err(|e| format!("metadata {KEY_JOINTS}: {e}"))?;
+        let parents: Vec<i32> = serde_json::from_value(json(KEY_PARENTS)?).map_err(|e| format!("metadata {KEY_PARENTS}: {e}"))?;
         if joints.len() != parents.len() || joints.is_empty() {
             return Err(format!("metadata lists {} joints but {} parents", joints.len(), parents.len()));
         }
-        let joint_set = get("potr3d.joint_set")?.to_string();
+        let joint_set = get(KEY_JOINT_SET)?.to_string();
         let expected = potr3d_core::JointSet::by_name(&joint_set).ok_or_else(|| format!("unknown joint set {joint_set}"))?;
         if joints.iter().map(|s| s.as_str()).ne(expected.joints.iter().copied()) || parents != expected.parents {
             return Err(format!("the joints in the metadata disagree with the {joint_set} joint set"));
         }
-        let (t_max, n_max) = (number("potr3d.t_max")?, number("potr3d.n_max")?);
+        let (t_max, n_max) = (number(KEY_T_MAX)?, number(KEY_N_MAX)?);
         if !((1.0..=4096.0).contains(&t_max) && (1.0..=64.0).contains(&n_max)) {
             return Err(format!("metadata t_max {t_max} / n_max {n_max} out of range"));
         }
-        let mask_threshold = number("potr3d.mask_threshold")? as f32;
+        let mask_threshold = number(KEY_MASK_THRESHOLD)? as f32;
         if !(0.0..=1.0).contains(&mask_threshold) {
             return Err(format!("metadata mask_threshold {mask_threshold} outside [0, 1]"));
         }
         Ok(ModelInfo {
-            name: get("potr3d.name")?.to_string(),
+            name: get(KEY_NAME)?.to_string(),
             format_version: version.to_string(),
             joint_set,
             joints,
@@ -272,8 +253,8 @@ impl Model {
             mask_threshold,
             t_max: t_max as usize,
             n_max: n_max as usize,
-            parameters: number("potr3d.parameters")? as u64,
-            config: json("potr3d.config")?,
+            parameters: number(KEY_PARAMETERS)? as u64,
+            config: json(KEY_CONFIG)?,
             opset,
             sha256: Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect(),
             file_bytes: bytes.len() as u64,
@@ -302,8 +283,8 @@ impl Model {
         Ok(plan)
     }
 
-    /// Runs one batch; returns (joints_cam, raw), each [B, T, N, K, 3] row-major.
-    pub fn run(&self, batch: &InputBatch) -> Result<(Vec<f32>, Vec<f32>)> {
+    /// Runs one batch through the graph.
+    pub fn run(&self, batch: &InputBatch) -> Result<RunOutput> {
         let k = self.info.joints.len();
         if batch.k != k {
             return Err(RuntimeError::Input(format!("the batch has {} joints per person, the model {k}", batch.k)));
@@ -315,6 +296,7 @@ impl Model {
             return Err(RuntimeError::Input("a batch with no items or no persons".into()));
         }
         let tensor = |shape: &[usize], data: &[f32]| Tensor::from_shape(shape, data).map_err(|e| RuntimeError::Input(format!("{e}")));
+        // By position, in `contract::INPUTS` order.
         let inputs: TVec<TValue> = tvec![
             tensor(&batch.keypoints_shape(), &batch.keypoints)?.into(),
             tensor(&batch.confidence_shape(), &batch.confidence)?.into(),
@@ -328,15 +310,29 @@ impl Model {
         // tract does not enforce declared output shapes (STACK.md): check them here.
         let want = [batch.b, batch.t, batch.n, k, 3];
         let take = |i: usize| -> Result<Vec<f32>> {
-            let t = out.get(i).ok_or_else(|| RuntimeError::Inference(format!("the model returned {} outputs, expected 2", out.len())))?;
+            let t = out
+                .get(i)
+                .ok_or_else(|| RuntimeError::Inference(format!("the model returned {} outputs, expected {}", out.len(), OUTPUTS.len())))?;
             if t.shape() != want {
                 return Err(RuntimeError::Inference(format!("output {i} has shape {:?}, expected {want:?}", t.shape())));
             }
             let v = t.to_plain_array_view::<f32>().map_err(|e| RuntimeError::Inference(format!("{e}")))?;
             Ok(v.iter().copied().collect())
         };
-        Ok((take(0)?, take(1)?))
+        // By position, in `contract::OUTPUTS` order.
+        Ok(RunOutput { joints_cam: take(0)?, raw: take(1)? })
     }
+}
+
+/// The outputs of [`Model::run`], each [B, T, N, K, 3] row-major (the batch's shape).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOutput {
+    /// Every joint in metres, in camera space (x right, y down, z forward): graph output
+    /// `joints_cam`.
+    pub joints_cam: Vec<f32>,
+    /// The head's output (root: screen x, screen y, depth / (2 fx / width); others: metric
+    /// offset from the root): graph output `raw`.
+    pub raw: Vec<f32>,
 }
 
 /// An initializer's dims must be non-negative, not absurd, and agree with the data it carries, so

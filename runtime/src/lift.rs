@@ -277,7 +277,7 @@ impl<'m> LiftStream<'m> {
         drop(window);
         if clip.n > 0 {
             let batch = InputBatch::from_clip(&clip, &self.camera, self.image);
-            let (joints, _) = model.run(&batch)?;
+            let joints = model.run(&batch)?.joints_cam;
             for tt in 0..clip.t {
                 let ti = w.start + tt;
                 let Slot { frame, acc } = &mut self.slots[ti - self.base];

@@ -7,6 +7,7 @@
 #![allow(dead_code)]
 
 use potr3d_core::batch::InputBatch;
+use potr3d_core::contract::{INPUT_CONFIDENCE, INPUT_IMAGE_SIZE, INPUT_INTRINSICS, INPUT_KEYPOINTS, OUTPUT_JOINTS, OUTPUT_RAW};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -65,10 +66,10 @@ impl OrtModel {
         let out = self
             .session
             .run(ort::inputs![
-                "keypoints" => TensorRef::from_array_view(&kp).unwrap(),
-                "confidence" => TensorRef::from_array_view(&cf).unwrap(),
-                "intrinsics" => TensorRef::from_array_view(&it).unwrap(),
-                "image_size" => TensorRef::from_array_view(&im).unwrap(),
+                INPUT_KEYPOINTS => TensorRef::from_array_view(&kp).unwrap(),
+                INPUT_CONFIDENCE => TensorRef::from_array_view(&cf).unwrap(),
+                INPUT_INTRINSICS => TensorRef::from_array_view(&it).unwrap(),
+                INPUT_IMAGE_SIZE => TensorRef::from_array_view(&im).unwrap(),
             ])
             .expect("onnxruntime run");
         let want = [b.b, b.t, b.n, b.k, 3];
@@ -77,7 +78,7 @@ impl OrtModel {
             assert_eq!(a.shape(), want, "onnxruntime output {name}");
             a.iter().copied().collect()
         };
-        (take("joints_cam"), take("raw"))
+        (take(OUTPUT_JOINTS), take(OUTPUT_RAW))
     }
 }
 
