@@ -8,6 +8,7 @@ pub mod batch;
 pub mod camera;
 pub mod clip;
 pub mod coco;
+pub mod contract;
 pub mod formats;
 pub mod metrics;
 pub mod rng;
