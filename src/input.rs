@@ -1,11 +1,11 @@
-//! The inputs `potr3d lift` takes: a `potr3d.tracks2d.v1` file, or the COCO keypoint results a
-//! 2D pose estimator writes (tracked here when they carry no identities).
+//! The inputs `potr3d lift` takes, wired from their parts: the format is recognised and read by
+//! `potr3d_core::formats` (a `potr3d.tracks2d.v1` file, or the COCO keypoint results a 2D pose
+//! estimator writes), detections are tracked by `potr3d_track` when they carry no identities,
+//! and the camera flags are applied here.
 
 use anyhow::{bail, Context, Result};
 use potr3d_core::camera::{ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
-use potr3d_core::coco::read_coco;
-use potr3d_core::formats::{Tracks2d, Tracks2dFile, TRACKS2D_FORMAT};
-use potr3d_core::skeleton::Layout;
+use potr3d_core::formats::{self, Head, Input, Reader, Tracks2d, Tracks2dFile, Tracks2dReader, TRACKS2D_FORMAT};
 use std::path::Path;
 
 /// Camera flags of `potr3d lift`.
@@ -32,124 +32,56 @@ pub fn parse_image_size(s: &str) -> Result<ImageSize, String> {
     }
 }
 
-fn is_coco(bytes: &[u8]) -> bool {
-    is_coco_probe(bytes.iter().find(|b| !b.is_ascii_whitespace()).copied(), bytes)
-}
-
-/// [`is_coco`] of a file from its first non-blank byte and its first 4096 bytes, without reading
-/// the rest (`potr3d lift` streams tracks2d files).
+/// Whether `potr3d lift` reads `path` whole: true for every input but a tracks2d file (today,
+/// COCO results), which is streamed. Only the head of the file is read.
 pub fn is_coco_file(path: &Path) -> Result<bool> {
-    use std::io::Read;
-    let mut f = std::fs::File::open(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
-    let mut probe = Vec::with_capacity(4096);
-    (&mut f).take(4096).read_to_end(&mut probe).with_context(|| format!("{}: file: cannot read", path.display()))?;
-    let mut first = probe.iter().find(|b| !b.is_ascii_whitespace()).copied();
-    let mut chunk = vec![0u8; 64 << 10];
-    while first.is_none() {
-        let n = f.read(&mut chunk).with_context(|| format!("{}: file: cannot read", path.display()))?;
-        if n == 0 {
-            break;
-        }
-        first = chunk[..n].iter().find(|b| !b.is_ascii_whitespace()).copied();
-    }
-    Ok(is_coco_probe(first, &probe))
+    let head = Head::read(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
+    Ok(formats::detect(&head).name() != Tracks2dReader.name())
 }
 
-fn is_coco_probe(first: Option<u8>, bytes: &[u8]) -> bool {
-    // A COCO results file is a JSON list (or an object with "annotations"); tracks2d is an
-    // object with "format". Only the first non-blank byte and a cheap probe are looked at.
-    match first {
-        Some(b'[') => true,
-        Some(b'{') => {
-            let probe = &bytes[..bytes.len().min(4096)];
-            let text = String::from_utf8_lossy(probe);
-            text.contains("\"annotations\"") && !text.contains(TRACKS2D_FORMAT)
-        }
-        _ => false,
-    }
-}
-
-/// Reads `path` as tracks2d or COCO results; `threshold` is the model's confidence threshold.
+/// Reads `path` in whichever format [`formats::detect`] finds, tracks detections that need it,
+/// and applies the camera flags; `threshold` is the model's confidence threshold.
 pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(Tracks2d, InputKind)> {
     let bytes = std::fs::read(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
-    if !is_coco(&bytes) {
-        let mut tracks = Tracks2d::from_bytes(&bytes, &path.display().to_string(), threshold)?;
-        if let Some(f) = camera.focal {
-            tracks.camera.fx = f;
-            tracks.camera.fy = f;
-            tracks.camera_defaulted = false;
+    let name = path.display().to_string();
+    let reader = formats::detect(&Head::of(&bytes));
+    let detections = match reader.read(&bytes, &name, threshold)? {
+        Input::Tracked(mut tracks) => {
+            if let Some(f) = camera.focal {
+                tracks.camera.fx = f;
+                tracks.camera.fy = f;
+                tracks.camera_defaulted = false;
+            }
+            return Ok((tracks, InputKind::Tracks2d));
         }
-        return Ok((tracks, InputKind::Tracks2d));
-    }
-    let (frames, skipped) = read_coco(path)?;
+        Input::Detections(d) => d,
+    };
+    // Detections carry no camera: the flags give it.
     let Some(image) = camera.image_size else {
-        bail!("{}: COCO results carry no image size: give --image-size WIDTHxHEIGHT", path.display());
+        bail!("{name}: {} carry no image size: give --image-size WIDTHxHEIGHT", reader.title());
     };
-    if frames.is_empty() {
-        bail!("{}: no person detections in the file", path.display());
+    if detections.frames.is_empty() {
+        bail!("{name}: no person detections in the file");
     }
-    let detections: usize = frames.iter().map(|f| f.detections.len()).sum();
-    let all_tracked = frames.iter().flat_map(|f| &f.detections).all(|d| d.track_id.is_some());
-    let first = frames[0].frame;
-    let frames2d = if all_tracked {
-        frames
-            .iter()
-            .map(|f| potr3d_core::formats::Frame2d {
-                frame: f.frame,
-                people: f
-                    .detections
-                    .iter()
-                    .map(|d| potr3d_core::formats::Person2d {
-                        id: d.track_id.expect("checked"),
-                        keypoints: d.keypoints.iter().map(|k| [k.x, k.y, k.score]).collect(),
-                    })
-                    .collect(),
-            })
-            .collect()
-    } else {
-        let dets: Vec<Vec<potr3d_track::Detection>> = frames
-            .iter()
-            .map(|f| {
-                f.detections
-                    .iter()
-                    .map(|d| potr3d_track::Detection {
-                        keypoints: d.keypoints.to_vec(),
-                        score: d.score,
-                        bbox: d.bbox,
-                        embedding: d.embedding.clone(),
-                    })
-                    .collect()
-            })
-            .collect();
-        let ids = potr3d_track::track_sequence(&dets, &potr3d_track::TrackerConfig::default())
-            .with_context(|| format!("{}: tracking", path.display()))?;
-        potr3d_track::to_frames2d(&dets, &ids, first).with_context(|| format!("{}: tracking", path.display()))?
-    };
-    let tracks_count = {
-        let mut ids: Vec<i64> = frames2d.iter().flat_map(|f: &potr3d_core::formats::Frame2d| f.people.iter().map(|p| p.id)).collect();
-        ids.sort_unstable();
-        ids.dedup();
-        ids.len()
-    };
+    let tracked = potr3d_track::track_detections(&detections, &potr3d_track::TrackerConfig::default())
+        .with_context(|| format!("{name}: tracking"))?;
     let focal = camera.focal.unwrap_or(DEFAULT_FOCAL_PX);
+    let kind = InputKind::Coco {
+        detections: detections.count(),
+        tracked: tracked.by_tracker,
+        tracks: tracked.track_count(),
+        skipped_categories: detections.skipped.other_categories,
+        skipped_empty: detections.skipped.all_zero,
+    };
     let file = Tracks2dFile {
         format: TRACKS2D_FORMAT.into(),
         image,
         camera: Some(Intrinsics { fx: focal, fy: focal, cx: image.width / 2.0, cy: image.height / 2.0 }),
         fps: None,
-        layout: Layout::Coco17,
-        frames: frames2d,
+        layout: detections.layout,
+        frames: tracked.frames,
     };
-    let mut tracks = Tracks2d::validate(file, &path.display().to_string(), threshold)?;
+    let mut tracks = Tracks2d::validate(file, &name, threshold)?;
     tracks.camera_defaulted = camera.focal.is_none();
-    Ok((
-        tracks,
-        InputKind::Coco {
-            detections,
-            tracked: !all_tracked,
-            tracks: tracks_count,
-            skipped_categories: skipped.other_categories,
-            skipped_empty: skipped.all_zero,
-        },
-    ))
+    Ok((tracks, kind))
 }

@@ -9,13 +9,15 @@ pub mod batch;
 pub mod camera;
 pub mod canvas;
 pub mod clip;
-pub mod coco;
 pub mod formats;
 pub mod metrics;
 pub mod plot;
 pub mod rng;
 pub mod skeleton;
 pub mod synthetic;
+
+/// COCO keypoint results, a format among the others (kept at this path for its users).
+pub use formats::coco;
 
 pub use camera::{ImageSize, Intrinsics};
 pub use skeleton::{JointSet, BODY15};

@@ -17,6 +17,9 @@
 //! - [`select_tracks`] keeps at most N tracks (the N with the largest total detection score,
 //!   ties to the earlier start) after dropping short or low-scoring ones; [`to_frames2d`]
 //!   writes the result as `potr3d.tracks2d.v1` frames.
+//! - [`track_detections`] is the whole step from a detector's output as
+//!   `potr3d_core::formats` reads it to tracks: the detector's ids when every detection has
+//!   one, [`track_sequence`] otherwise.
 //!
 //! Everything is deterministic, and the result does not depend on the order of the
 //! detections within a frame: they are sorted internally by (score descending, box, keypoints,
@@ -43,6 +46,7 @@
 mod config;
 mod detection;
 mod error;
+mod from_detections;
 mod hungarian;
 mod select;
 mod tracker;
@@ -50,6 +54,7 @@ mod tracker;
 pub use config::{Motion, TrackerConfig, Weights, COCO17_SIGMAS};
 pub use detection::Detection;
 pub use error::TrackError;
+pub use from_detections::{track_detections, TrackedDetections};
 pub use hungarian::hungarian;
 pub use potr3d_core::skeleton::Keypoint2;
 pub use select::{select_tracks, summarize_tracks, to_frames2d, SelectConfig, TrackSummary};

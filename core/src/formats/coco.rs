@@ -13,8 +13,9 @@
 //! - an optional `track_id` (or `id`) is carried as the identity; `embedding` (a list of numbers)
 //!   as the appearance feature.
 
-use crate::formats::{FormatError, MAX_FRAMES, MAX_PERSONS_PER_FRAME};
-use crate::skeleton::Keypoint2;
+use super::error::{err, FormatError};
+use super::{DetectionFrame, Detections, Head, Input, PersonDetection, Reader, MAX_FRAMES, MAX_PERSONS_PER_FRAME};
+use crate::skeleton::{Keypoint2, Layout};
 use serde_json::Value;
 use std::path::Path;
 
@@ -34,16 +35,9 @@ pub struct CocoFrame {
     pub detections: Vec<CocoDetection>,
 }
 
-/// What was skipped while reading, for the user's information.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct CocoSkipped {
-    pub other_categories: usize,
-    pub all_zero: usize,
-}
-
-fn err(name: &str, place: impl Into<String>, problem: impl Into<String>) -> FormatError {
-    FormatError { source_name: name.to_string(), place: place.into(), problem: problem.into() }
-}
+/// What was skipped while reading, for the user's information (the counts every detector
+/// reader keeps).
+pub use super::Skipped as CocoSkipped;
 
 fn frame_of(v: &Value) -> Option<Result<u64, String>> {
     for key in ["frame", "frame_index", "frame_id"] {
@@ -182,6 +176,51 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
     }
     let frames = (first..=last).map(|f| CocoFrame { frame: f, detections: by_frame.remove(&f).unwrap_or_default() }).collect();
     Ok((frames, skipped))
+}
+
+/// The [`Reader`] of COCO keypoint results.
+pub struct CocoReader;
+
+impl Reader for CocoReader {
+    fn name(&self) -> &'static str {
+        "coco"
+    }
+
+    fn title(&self) -> &'static str {
+        "COCO results"
+    }
+
+    fn sniff(&self, head: &Head) -> bool {
+        // A JSON list, or an object with "annotations" that does not name the tracks2d format
+        // (that is a tracks file, see `Tracks2dReader::sniff`).
+        match head.first {
+            Some(b'[') => true,
+            Some(b'{') => head.contains("\"annotations\"") && !head.contains(super::TRACKS2D_FORMAT),
+            _ => false,
+        }
+    }
+
+    fn read(&self, bytes: &[u8], source_name: &str, _threshold: f32) -> Result<Input, FormatError> {
+        let (frames, skipped) = coco_from_bytes(bytes, source_name)?;
+        let frames = frames
+            .into_iter()
+            .map(|f| DetectionFrame {
+                frame: f.frame,
+                detections: f
+                    .detections
+                    .into_iter()
+                    .map(|d| PersonDetection {
+                        keypoints: d.keypoints.to_vec(),
+                        score: d.score,
+                        bbox: d.bbox,
+                        track_id: d.track_id,
+                        embedding: d.embedding,
+                    })
+                    .collect(),
+            })
+            .collect();
+        Ok(Input::Detections(Detections { layout: Layout::Coco17, frames, skipped }))
+    }
 }
 
 #[cfg(test)]
