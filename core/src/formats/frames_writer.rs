@@ -39,7 +39,7 @@ impl<W: std::io::Write> JsonFramesWriter<W> {
         self.frames
     }
 
-    /// Closes the list and the object; returns the writer (an [`AtomicFile`] still to commit).
+    /// Closes the list and the object; returns the writer (an [`AtomicFile`](super::AtomicFile) still to commit).
     pub fn finish(mut self) -> std::io::Result<W> {
         self.out.write_all(b"]}")?;
         Ok(self.out)

@@ -8,7 +8,7 @@ use super::{MAX_FRAMES, MAX_PERSONS_PER_FRAME};
 use crate::camera::{ImageSize, Intrinsics};
 use crate::skeleton::{coco17_to_body15, Keypoint2, Layout};
 
-/// The header checks of [`Tracks2d::validate`], in its order.
+/// The header checks of [`Tracks2d::validate`](super::Tracks2d::validate), in its order.
 pub(super) fn check_header(
     format: &str,
     image: ImageSize,
@@ -52,7 +52,7 @@ pub(super) fn span_too_long(name: &str, first: u64, last: u64) -> FormatError {
     err(name, "frames", format!("frames {first} to {last} span more than the {MAX_FRAMES} frames this tool accepts"))
 }
 
-/// The per-frame checks of [`Tracks2d::validate`], one frame at a time in file order (shared by
+/// The per-frame checks of [`Tracks2d::validate`](super::Tracks2d::validate), one frame at a time in file order (shared by
 /// the whole-file and the streaming reader, so both give the same errors).
 pub(super) struct FrameChecker {
     layout: Layout,
