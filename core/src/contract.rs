@@ -8,7 +8,8 @@
 use std::ops::RangeInclusive;
 
 /// The opset the exporter targets: LayerNormalization exists (17) and Reduce* still take
-/// `axes` as an attribute (they take an input from 18; see STACK.md).
+/// `axes` as an attribute (from 18 they take an input, and tract given the attribute form
+/// silently reduces over every axis; ARCHITECTURE.md, "Facts the code relies on").
 pub const OPSET: i64 = 17;
 /// The IR version matching opset 17.
 pub const IR_VERSION: i64 = 8;

@@ -309,7 +309,7 @@ impl Model {
         let out = quietly(|| plan.run(inputs))
             .map_err(|payload| RuntimeError::Inference(format!("tract failed while running the graph: {}", panic_text(&payload))))?
             .map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
-        // tract does not enforce declared output shapes (STACK.md): check them here.
+        // tract does not enforce declared output shapes (ARCHITECTURE.md, "Facts the code relies on"): check them here.
         let want = [batch.b, batch.t, batch.n, k, 3];
         let take = |i: usize| -> Result<Vec<f32>> {
             let t = out

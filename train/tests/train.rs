@@ -44,7 +44,7 @@ fn every_parameter_receives_a_nonzero_gradient() {
     assert!(missing.is_empty(), "no gradient reaches: {missing:?}");
     assert!(model.vars.len() > 20);
 
-    // Negative control: candle_nn's fast LayerNorm (no backward, STACK.md) cuts the graph, and
+    // Negative control: candle_nn's fast LayerNorm (no backward, ARCHITECTURE.md "Facts the code relies on") cuts the graph, and
     // this check sees it.
     let ln = candle_nn::LayerNorm::new(
         model.vars[5].1.as_tensor().ones_like().unwrap(),
@@ -54,7 +54,7 @@ fn every_parameter_receives_a_nonzero_gradient() {
     let x = candle_core::Var::from_tensor(&candle_core::Tensor::randn(0f32, 1.0, (3, cfg.dim), &dev).unwrap()).unwrap();
     let y = candle_core::Module::forward(&ln, x.as_tensor()).unwrap().sqr().unwrap().sum_all().unwrap();
     let gx = y.backward().unwrap();
-    assert!(gx.get(x.as_tensor()).is_none(), "candle's fast layer norm now has a backward pass: update STACK.md");
+    assert!(gx.get(x.as_tensor()).is_none(), "candle's fast layer norm now has a backward pass: update ARCHITECTURE.md");
 }
 
 #[test]
