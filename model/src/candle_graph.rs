@@ -36,9 +36,9 @@ impl CandleGraph {
 
     /// Fills `out` with the values `keep_mask` would draw (same generator, same order), for
     /// fused kernels that apply dropout themselves. One draw from the generator per mask; the
-    /// values come from a counter-based hash of that draw (`fast::mask`).
+    /// values come from a counter-based hash of that draw (`potr3d_kernels::mask`).
     pub(crate) fn fill_keep_mask(&mut self, out: &mut [f32], p: f64) {
-        crate::fast::mask::fill_keep_mask(out, p, || self.rng.next_u64());
+        potr3d_kernels::mask::fill_keep_mask(out, p, || self.rng.next_u64());
     }
 }
 

@@ -47,6 +47,39 @@ pub struct LayerNormParams {
     pub eps: f64,
 }
 
+/// Multi-head self-attention's projections (each `dim -> dim`) over `heads` heads, and the
+/// dropout on its output.
+#[derive(Debug, Clone)]
+pub struct AttentionParams {
+    pub q: LinearParams,
+    pub k: LinearParams,
+    pub v: LinearParams,
+    pub out: LinearParams,
+    pub heads: usize,
+    pub dim: usize,
+    pub dropout: f64,
+}
+
+/// A two-layer MLP with exact GELU, `fc2(GELU(fc1(x)))`, and the dropout on its output.
+#[derive(Debug, Clone)]
+pub struct MlpParams {
+    pub fc1: LinearParams,
+    pub fc2: LinearParams,
+    pub dropout: f64,
+}
+
+/// A pre-norm transformer block, `x + attn(norm1(x))` then `x + mlp(norm2(x))`, each branch
+/// with stochastic depth at rate `drop_path`. Described here, in the operation set, so that a
+/// target can run a whole block in one piece ([`Graph::fused_block`]) without knowing the model.
+#[derive(Debug, Clone)]
+pub struct BlockParams {
+    pub norm1: LayerNormParams,
+    pub attn: AttentionParams,
+    pub norm2: LayerNormParams,
+    pub mlp: MlpParams,
+    pub drop_path: f64,
+}
+
 pub trait Graph {
     type T: Clone;
 
@@ -102,13 +135,7 @@ pub trait Graph {
     /// A whole transformer block in one piece, attending over axis `seq_axis` of `x` (the
     /// block's other axes are per token), where the target has a fused form of it; `None` (the
     /// default) makes the caller compose the block from the operations here.
-    fn fused_block(
-        &mut self,
-        _block: &crate::lifter::Block,
-        _x: &Self::T,
-        _bias: Option<&Self::T>,
-        _seq_axis: usize,
-    ) -> GResult<Option<Self::T>> {
+    fn fused_block(&mut self, _block: &BlockParams, _x: &Self::T, _bias: Option<&Self::T>, _seq_axis: usize) -> GResult<Option<Self::T>> {
         Ok(None)
     }
 

@@ -7,7 +7,7 @@
 
 pub mod candle_graph;
 pub mod config;
-pub mod fast;
+mod fast_graph;
 pub mod graph;
 pub mod init;
 pub mod lifter;
@@ -17,7 +17,7 @@ pub mod trainer;
 
 pub use candle_graph::CandleGraph;
 pub use config::Config;
-pub use fast::FastCandleGraph;
+pub use fast_graph::FastCandleGraph;
 pub use graph::{Dim, Graph, GraphError};
 pub use lifter::{Lifter, LifterInputs, LifterOutputs};
 
@@ -36,7 +36,7 @@ pub enum ModelError {
 pub type Result<T> = std::result::Result<T, ModelError>;
 
 /// The executor the trainer uses when `fused` is set: the reference executor with each
-/// transformer block as one fused op of [`fast`] (and fused layers elsewhere) swapped in.
+/// transformer block as one fused op of `potr3d_kernels` (and fused layers elsewhere) swapped in.
 pub fn fast_graph_training(device: &candle_core::Device, rng: potr3d_core::rng::Rng) -> FastCandleGraph {
     FastCandleGraph::training(device, rng)
 }

@@ -4,7 +4,7 @@
 //! ONNX. Shapes in comments: B batch, T frames, N persons, K joints, D width, H heads.
 
 use crate::config::Config;
-use crate::graph::{Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
+use crate::graph::{AttentionParams, BlockParams, Dim, GResult, Graph, LayerNormParams, LinearParams, MlpParams, Param};
 use crate::Result;
 use candle_core::Tensor;
 use candle_nn::{Init, VarBuilder};
@@ -32,149 +32,85 @@ fn layer_norm(vb: &VarBuilder, dim: usize, eps: f64) -> Result<LayerNormParams> 
     Ok(LayerNormParams { gamma: param(vb, &[dim], "weight", Init::Const(1.0))?, beta: param(vb, &[dim], "bias", Init::Const(0.0))?, eps })
 }
 
+fn mlp(cfg: &Config, vb: VarBuilder) -> Result<MlpParams> {
+    Ok(MlpParams {
+        fc1: linear(&vb.pp("fc1"), cfg.dim, cfg.mlp_hidden())?,
+        fc2: linear(&vb.pp("fc2"), cfg.mlp_hidden(), cfg.dim)?,
+        dropout: cfg.dropout,
+    })
+}
+
+fn self_attention(cfg: &Config, vb: VarBuilder) -> Result<AttentionParams> {
+    let d = cfg.dim;
+    Ok(AttentionParams {
+        q: linear(&vb.pp("q"), d, d)?,
+        k: linear(&vb.pp("k"), d, d)?,
+        v: linear(&vb.pp("v"), d, d)?,
+        out: linear(&vb.pp("out"), d, d)?,
+        heads: cfg.heads,
+        dim: d,
+        dropout: cfg.dropout,
+    })
+}
+
 /// Two-layer MLP with exact GELU.
-#[derive(Debug, Clone)]
-pub struct Mlp {
-    fc1: LinearParams,
-    fc2: LinearParams,
-    dropout: f64,
+fn mlp_forward<G: Graph>(p: &MlpParams, g: &mut G, x: &G::T) -> GResult<G::T> {
+    let h = g.linear(x, &p.fc1)?;
+    let h = g.gelu(&h)?;
+    let y = g.linear(&h, &p.fc2)?;
+    g.dropout(&y, p.dropout)
 }
 
-impl Mlp {
-    pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
-        Ok(Mlp {
-            fc1: linear(&vb.pp("fc1"), cfg.dim, cfg.mlp_hidden())?,
-            fc2: linear(&vb.pp("fc2"), cfg.mlp_hidden(), cfg.dim)?,
-            dropout: cfg.dropout,
-        })
-    }
-
-    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T) -> GResult<G::T> {
-        let h = g.linear(x, &self.fc1)?;
-        let h = g.gelu(&h)?;
-        let y = g.linear(&h, &self.fc2)?;
-        g.dropout(&y, self.dropout)
-    }
+/// Multi-head self-attention over axis -2. x: [..., S, D]; bias broadcastable to [..., H, S, S].
+fn attention_forward<G: Graph>(p: &AttentionParams, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
+    let q = g.linear(x, &p.q)?;
+    let k = g.linear(x, &p.k)?;
+    let v = g.linear(x, &p.v)?;
+    let a = g.attention(&q, &k, &v, bias, p.heads, p.dim)?;
+    let y = g.linear(&a, &p.out)?;
+    g.dropout(&y, p.dropout)
 }
 
-/// Multi-head self-attention over axis -2.
-#[derive(Debug, Clone)]
-pub struct SelfAttention {
-    q: LinearParams,
-    k: LinearParams,
-    v: LinearParams,
-    out: LinearParams,
-    heads: usize,
-    dim: usize,
-    dropout: f64,
-}
-
-impl SelfAttention {
-    pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
-        let d = cfg.dim;
-        Ok(SelfAttention {
-            q: linear(&vb.pp("q"), d, d)?,
-            k: linear(&vb.pp("k"), d, d)?,
-            v: linear(&vb.pp("v"), d, d)?,
-            out: linear(&vb.pp("out"), d, d)?,
-            heads: cfg.heads,
-            dim: d,
-            dropout: cfg.dropout,
-        })
-    }
-
-    /// x: [..., S, D]; bias broadcastable to [..., H, S, S].
-    pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
-        let q = g.linear(x, &self.q)?;
-        let k = g.linear(x, &self.k)?;
-        let v = g.linear(x, &self.v)?;
-        let a = g.attention(&q, &k, &v, bias, self.heads, self.dim)?;
-        let y = g.linear(&a, &self.out)?;
-        g.dropout(&y, self.dropout)
-    }
-}
-
-/// A pre-norm transformer block: x + attn(LN(x)), then x + mlp(LN(x)).
+/// A pre-norm transformer block: x + attn(LN(x)), then x + mlp(LN(x)). Its parameters are the
+/// graph's [`BlockParams`], so that a target can run the whole block in one piece.
 #[derive(Debug, Clone)]
 pub struct Block {
-    norm1: LayerNormParams,
-    attn: SelfAttention,
-    norm2: LayerNormParams,
-    mlp: Mlp,
-    drop_path: f64,
+    params: BlockParams,
 }
 
 impl Block {
     pub fn new(cfg: &Config, vb: VarBuilder, drop_path: f64) -> Result<Self> {
         Ok(Block {
-            norm1: layer_norm(&vb.pp("norm1"), cfg.dim, cfg.layer_norm_eps)?,
-            attn: SelfAttention::new(cfg, vb.pp("attn"))?,
-            norm2: layer_norm(&vb.pp("norm2"), cfg.dim, cfg.layer_norm_eps)?,
-            mlp: Mlp::new(cfg, vb.pp("mlp"))?,
-            drop_path,
+            params: BlockParams {
+                norm1: layer_norm(&vb.pp("norm1"), cfg.dim, cfg.layer_norm_eps)?,
+                attn: self_attention(cfg, vb.pp("attn"))?,
+                norm2: layer_norm(&vb.pp("norm2"), cfg.dim, cfg.layer_norm_eps)?,
+                mlp: mlp(cfg, vb.pp("mlp"))?,
+                drop_path,
+            },
         })
     }
 
-    /// Everything a fused form of the block needs (`fast::block`).
-    pub fn parts(&self) -> BlockParts<'_> {
-        let a = &self.attn;
-        BlockParts {
-            params: [
-                &self.norm1.gamma,
-                &self.norm1.beta,
-                &a.q.weight,
-                &a.q.bias,
-                &a.k.weight,
-                &a.k.bias,
-                &a.v.weight,
-                &a.v.bias,
-                &a.out.weight,
-                &a.out.bias,
-                &self.norm2.gamma,
-                &self.norm2.beta,
-                &self.mlp.fc1.weight,
-                &self.mlp.fc1.bias,
-                &self.mlp.fc2.weight,
-                &self.mlp.fc2.bias,
-            ],
-            dim: a.dim,
-            hidden: self.mlp.fc1.bias.value.elem_count(),
-            heads: a.heads,
-            eps: self.norm1.eps,
-            attn_dropout: a.dropout,
-            mlp_dropout: self.mlp.dropout,
-            drop_path: self.drop_path,
-        }
+    pub fn params(&self) -> &BlockParams {
+        &self.params
     }
 
     /// x: [B, ..., S, D]
     pub fn forward<G: Graph>(&self, g: &mut G, x: &G::T, bias: Option<&G::T>) -> GResult<G::T> {
+        let p = &self.params;
         let seq_axis = g.rank(x) - 2;
-        if let Some(y) = g.fused_block(self, x, bias, seq_axis)? {
+        if let Some(y) = g.fused_block(p, x, bias, seq_axis)? {
             return Ok(y);
         }
-        let h = g.layer_norm(x, &self.norm1)?;
-        let h = self.attn.forward(g, &h, bias)?;
-        let h = g.drop_path(&h, self.drop_path)?;
+        let h = g.layer_norm(x, &p.norm1)?;
+        let h = attention_forward(&p.attn, g, &h, bias)?;
+        let h = g.drop_path(&h, p.drop_path)?;
         let x = g.add(x, &h)?;
-        let h = g.layer_norm(&x, &self.norm2)?;
-        let h = self.mlp.forward(g, &h)?;
-        let h = g.drop_path(&h, self.drop_path)?;
+        let h = g.layer_norm(&x, &p.norm2)?;
+        let h = mlp_forward(&p.mlp, g, &h)?;
+        let h = g.drop_path(&h, p.drop_path)?;
         g.add(&x, &h)
     }
-}
-
-/// A block's parameters in the fused block's order (LN1 gamma, beta; q, k, v, out weight and
-/// bias; LN2 gamma, beta; fc1, fc2 weight and bias), its sizes and its dropout rates.
-pub struct BlockParts<'a> {
-    pub params: [&'a Param; 16],
-    pub dim: usize,
-    pub hidden: usize,
-    pub heads: usize,
-    pub eps: f64,
-    pub attn_dropout: f64,
-    pub mlp_dropout: f64,
-    pub drop_path: f64,
 }
 
 /// One layer: SPST (over the K joints of a person in a frame), IPST (over all N*K tokens of a
@@ -220,7 +156,7 @@ impl Layer {
         // over axis 1 in place and needs neither transpose.
         match &self.sjtt {
             Some(sjtt) => {
-                if let Some(y) = g.fused_block(sjtt, &x, None, 1)? {
+                if let Some(y) = g.fused_block(sjtt.params(), &x, None, 1)? {
                     return Ok(y);
                 }
                 let xt = g.transpose(&x, &[0, 2, 3, 1, 4])?;
@@ -306,6 +242,7 @@ impl Lifter {
         }
         for layer in &self.layers {
             for b in [Some(&layer.spst), layer.ipst.as_ref(), layer.sjtt.as_ref()].into_iter().flatten() {
+                let b = b.params();
                 ln(&mut out, &b.norm1);
                 for l in [&b.attn.q, &b.attn.k, &b.attn.v, &b.attn.out, &b.mlp.fc1, &b.mlp.fc2] {
                     lin(&mut out, l);

@@ -77,7 +77,7 @@ unsafe fn row_block<const R: usize, const ACC: bool>(x: *const f32, b: *const f3
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn rows_times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize) {
+pub(crate) unsafe fn rows_times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize) {
     rows_times_impl::<false>(x, b, bias, y, k, n)
 }
 
@@ -86,7 +86,7 @@ pub(super) unsafe fn rows_times(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn rows_times_acc(x: &[f32], b: &[f32], y: &mut [f32], k: usize, n: usize) {
+pub(crate) unsafe fn rows_times_acc(x: &[f32], b: &[f32], y: &mut [f32], k: usize, n: usize) {
     rows_times_impl::<true>(x, b, None, y, k, n)
 }
 
@@ -165,7 +165,7 @@ unsafe fn at_b_rows<const R: usize>(a: *const f32, b: *const f32, rows: usize, o
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn at_b_acc(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32]) {
+pub(crate) unsafe fn at_b_acc(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32]) {
     assert!(i % 8 == 0 && o > 0 && i > 0 && a.len() % o == 0);
     let m = a.len() / o;
     assert!(b.len() == m * i && c.len() == o * i);

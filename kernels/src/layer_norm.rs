@@ -11,25 +11,19 @@
 //!   dgamma = sum over rows of dy * xhat, dbeta = sum over rows of dy,
 //! the row sums accumulated per thread and added at the end.
 
-use super::par::{for_parts, parts_for, OutPtr};
-use super::simd::{self, multiversion};
-use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use crate::fault::fault_is;
+#[cfg(feature = "fault-injection")]
+pub use crate::fault::LnFault;
+#[cfg(not(feature = "fault-injection"))]
+use crate::fault::LnFault;
+use crate::par::{for_parts, parts_for, OutPtr};
+use crate::simd::{self, multiversion};
+use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
 const NAME: &str = "fast-layer-norm";
 /// Rows per thread below which a single thread does the whole op.
 const MIN_ROWS: usize = 2048;
-
-/// A deliberately wrong backward, for negative controls in tests.
-#[doc(hidden)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LnFault {
-    None,
-    /// The `xhat * mean(g * xhat)` term of dx with the wrong sign.
-    SignOfVarianceTerm,
-    /// dgamma without the normalisation (dy * (x - mean) instead of dy * xhat).
-    GammaUnnormalised,
-}
 
 struct LayerNormOp {
     eps: f32,
@@ -37,7 +31,7 @@ struct LayerNormOp {
 }
 
 multiversion! {
-    pub(super) fn fwd_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+    pub(crate) fn fwd_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
         let c = gamma.len();
         let inv_c = 1.0 / c as f32;
         for (xr, yr) in x.chunks_exact(c).zip(y.chunks_exact_mut(c)) {
@@ -54,7 +48,7 @@ multiversion! {
 }
 
 multiversion! {
-    pub(super) fn bwd_rows(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32], scratch: &mut [f32]) {
+    pub(crate) fn bwd_rows(x: &[f32], dy: &[f32], gamma: &[f32], eps: f32, fault: LnFault, dx: &mut [f32], dgamma: &mut [f32], dbeta: &mut [f32], scratch: &mut [f32]) {
         let c = gamma.len();
         let inv_c = 1.0 / c as f32;
         let (xhat, g) = scratch.split_at_mut(c);
@@ -65,7 +59,7 @@ multiversion! {
                 xhat[j] = xr[j] - mean;
             }
             let rstd = 1.0 / (simd::dot(xhat, xhat) * inv_c + eps).sqrt();
-            if fault == LnFault::GammaUnnormalised {
+            if fault_is!(fault, LnFault::GammaUnnormalised) {
                 for j in 0..c {
                     dgamma[j] += dyr[j] * xhat[j];
                 }
@@ -76,11 +70,11 @@ multiversion! {
             }
             let m1 = simd::sum(g) * inv_c;
             let m2 = simd::dot(g, xhat) * inv_c;
-            let m2 = if fault == LnFault::SignOfVarianceTerm { -m2 } else { m2 };
+            let m2 = if fault_is!(fault, LnFault::SignOfVarianceTerm) { -m2 } else { m2 };
             for j in 0..c {
                 dxr[j] = rstd * (g[j] - m1 - xhat[j] * m2);
             }
-            if fault != LnFault::GammaUnnormalised {
+            if !fault_is!(fault, LnFault::GammaUnnormalised) {
                 for j in 0..c {
                     dgamma[j] += dyr[j] * xhat[j];
                 }
@@ -93,7 +87,7 @@ multiversion! {
 }
 
 /// `y = LN(x)` over rows of `gamma.len()`, rows split over threads.
-pub(super) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+pub(crate) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
     let c = gamma.len();
     let rows = x.len().checked_div(c).unwrap_or(0);
     let out = OutPtr::new(y);
@@ -107,7 +101,7 @@ pub(super) fn forward_par(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &
 /// `dx = LN'(x, dy)`, `dgamma` and `dbeta` (all written, not accumulated), rows split over
 /// threads with per-part partial sums of dgamma and dbeta.
 #[allow(clippy::too_many_arguments)]
-pub(super) fn backward_par(
+pub(crate) fn backward_par(
     x: &[f32],
     dy: &[f32],
     gamma: &[f32],
@@ -165,7 +159,7 @@ impl CustomOp3 for LayerNormOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let _timer = super::prof::timer(super::prof::Slot::LayerNormFwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::LayerNormFwd);
         let x = cpu_f32(NAME, s1, l1)?;
         let gamma = cpu_f32(NAME, s2, l2)?;
         let beta = cpu_f32(NAME, s3, l3)?;
@@ -184,7 +178,7 @@ impl CustomOp3 for LayerNormOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let _timer = super::prof::timer(super::prof::Slot::LayerNormBwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::LayerNormBwd);
         let grad = grad.contiguous()?;
         let (xg, gg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, gamma)?, F32Guard::new(NAME, &grad)?);
         let (xs, gs, dys) = (xg.slice(), gg.slice(), dyg.slice());
@@ -200,12 +194,16 @@ impl CustomOp3 for LayerNormOp {
 /// LayerNorm of `x` over its last axis: `(x - mean) / sqrt(var + eps) * gamma + beta`, with
 /// gradients for x, gamma and beta. f32 on the CPU only.
 pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
-    layer_norm_with_fault(x, gamma, beta, eps, LnFault::None)
+    apply(x, gamma, beta, eps, LnFault::None)
 }
 
 /// `layer_norm` with a deliberately wrong backward (tests' negative controls only).
-#[doc(hidden)]
+#[cfg(feature = "fault-injection")]
 pub fn layer_norm_with_fault(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64, fault: LnFault) -> Result<Tensor> {
+    apply(x, gamma, beta, eps, fault)
+}
+
+fn apply(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64, fault: LnFault) -> Result<Tensor> {
     for t in [x, gamma, beta] {
         check_cpu_f32(NAME, t)?;
     }

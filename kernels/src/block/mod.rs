@@ -7,13 +7,14 @@
 //! y  = x1 + m2 * (g W2^T + b2)
 //! ```
 //!
-//! exactly `lifter::Block::forward` (checked against it, gradients included, in
-//! `model/tests/fast_ops.rs`). Per block the per-op path builds 16 graph nodes, and candle's
-//! backward zero-fills a gradient buffer for every input of every node and adds into it; the
-//! dropout masks, residual adds and their gradients are separate passes over multi-megabyte
-//! tensors. Here the whole block is one node: activations are kept in the op (from `pool`, so
-//! a step reuses the previous step's memory), masks are applied inside the residual pass, and
-//! the backward is a fixed sequence of kernels over those buffers:
+//! exactly the lifter's `Block::forward` (checked against its composition, gradients included,
+//! in `kernels/tests/block.rs`, and on the whole model in `model/tests/`). Per block the per-op
+//! path builds 16 graph nodes, and candle's backward zero-fills a gradient buffer for every
+//! input of every node and adds into it; the dropout masks, residual adds and their gradients
+//! are separate passes over multi-megabyte tensors. Here the whole block is one node:
+//! activations are kept in the op (from `pool`, so a step reuses the previous step's memory),
+//! masks are applied inside the residual pass ([`passes`]), and the backward is a fixed
+//! sequence of kernels over those buffers:
 //!
 //! ```text
 //! dF2 = m2 dy;  db2 = sum dF2;  dW2 = dF2^T g;  dG = dF2 W2
@@ -34,29 +35,23 @@
 //! Needs AVX2+FMA and widths that are multiples of 8 (`supported`); elsewhere
 //! `FastCandleGraph` keeps the per-op path.
 
-use super::attention::{self, AttnFault, BiasSpec, Geometry, Packing};
-use super::layer_norm::LnFault;
-use super::par::{for_parts, OutPtr};
-use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
-use super::{gelu, layer_norm, linear, pool};
+mod passes;
+
+use crate::attention::{self, BiasSpec, Geometry, Packing};
+#[cfg(feature = "fault-injection")]
+pub use crate::fault::BlockFault;
+#[cfg(not(feature = "fault-injection"))]
+use crate::fault::BlockFault;
+use crate::fault::{fault_is, AttnFault, LnFault};
+use crate::par::OutPtr;
+use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use crate::{gelu, layer_norm, linear, pool};
 use candle_core::{bail, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use passes::{add_into, elementwise, masked, residual, SeqAxes};
 use std::ops::Range;
 use std::sync::Mutex;
 
 const NAME: &str = "fast-block";
-/// Elements per thread below which one thread does an element-wise pass alone.
-const MIN_ITEMS: usize = 1 << 16;
-
-/// A deliberately wrong backward, for negative controls in tests.
-#[doc(hidden)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BlockFault {
-    None,
-    /// dx without the skip connection's share (`dX1` not added back).
-    DropSkipGradient,
-    /// The branch gradients not multiplied by the dropout masks.
-    IgnoreMasks,
-}
 
 /// Static sizes of a block.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -110,7 +105,7 @@ impl BlockShape {
 
     /// Whether the fused block runs on this CPU for these sizes.
     pub fn supported(&self) -> bool {
-        super::simd::has_avx2_fma()
+        crate::simd::has_avx2_fma()
             && cfg!(target_arch = "x86_64")
             && self.dim % 8 == 0
             && self.hidden % 8 == 0
@@ -180,93 +175,6 @@ impl Drop for BlockOp {
         }
     }
 }
-
-/// Where the attention axis sits: the input is [outer, seq, inner, D].
-#[derive(Debug, Clone, Copy)]
-struct SeqAxes {
-    outer: usize,
-    seq: usize,
-    inner: usize,
-}
-
-impl SeqAxes {
-    /// [outer, seq, inner, D] -> [outer, inner, seq, D] (`back`: the inverse).
-    fn permute(&self, x: &[f32], d: usize, back: bool) -> Vec<f32> {
-        let SeqAxes { outer, seq, inner } = *self;
-        let mut y = pool::take(x.len());
-        let yo = OutPtr::new(&mut y);
-        let chunk = seq * inner * d;
-        for_parts(outer, 1, |_, r| {
-            for o in r {
-                // SAFETY: each outer index owns its chunk.
-                let (src, dst) = (&x[o * chunk..(o + 1) * chunk], unsafe { yo.range(o * chunk..(o + 1) * chunk) });
-                for s in 0..seq {
-                    for i in 0..inner {
-                        let (a, b) = ((s * inner + i) * d, (i * seq + s) * d);
-                        let (from, to) = if back { (b, a) } else { (a, b) };
-                        dst[to..to + d].copy_from_slice(&src[from..from + d]);
-                    }
-                }
-            }
-        });
-        y
-    }
-}
-
-// ---- Element-wise kernels over caller-owned buffers --------------------------------------------
-
-/// Element-wise over `n` items split over threads: `f(range)`.
-fn elementwise(n: usize, f: impl Fn(Range<usize>) + Sync) {
-    for_parts(n, MIN_ITEMS, |_, r| f(r));
-}
-
-/// `out = base + mask * branch` (mask `None`: all ones).
-fn residual(base: &[f32], branch: &[f32], mask: Option<&[f32]>, out: &mut [f32]) {
-    let oo = OutPtr::new(out);
-    elementwise(out.len(), |r| {
-        // SAFETY: disjoint ranges.
-        let o = unsafe { oo.range(r.clone()) };
-        let (b, h) = (&base[r.clone()], &branch[r.clone()]);
-        match mask {
-            Some(m) => {
-                for (((o, b), h), m) in o.iter_mut().zip(b).zip(h).zip(&m[r]) {
-                    *o = *b + *h * *m;
-                }
-            }
-            None => {
-                for ((o, b), h) in o.iter_mut().zip(b).zip(h) {
-                    *o = *b + *h;
-                }
-            }
-        }
-    });
-}
-
-/// `out = mask * g`.
-fn masked(g: &[f32], mask: &[f32], out: &mut [f32]) {
-    let oo = OutPtr::new(out);
-    elementwise(out.len(), |r| {
-        // SAFETY: disjoint ranges.
-        let o = unsafe { oo.range(r.clone()) };
-        for ((o, g), m) in o.iter_mut().zip(&g[r.clone()]).zip(&mask[r]) {
-            *o = *g * *m;
-        }
-    });
-}
-
-/// `y += x`.
-fn add_into(y: &mut [f32], x: &[f32]) {
-    let yo = OutPtr::new(y);
-    elementwise(x.len(), |r| {
-        // SAFETY: disjoint ranges.
-        let o = unsafe { yo.range(r.clone()) };
-        for (o, x) in o.iter_mut().zip(&x[r]) {
-            *o += *x;
-        }
-    });
-}
-
-// ---- The block ---------------------------------------------------------------------------------
 
 impl BlockOp {
     fn param<'a>(&self, p: &'a [f32], which: P) -> &'a [f32] {
@@ -339,7 +247,7 @@ impl BlockOp {
         }
         let [dln1g, dln1b, dwq, dbq, dwk, dbk, dwv, dbv, dwo, dbo, dln2g, dln2b, dw1, db1, dw2, db2]: [&mut [f32]; PARTS] =
             grads.try_into().unwrap_or_else(|_| unreachable!("PARTS views"));
-        let mask = |i: usize| if self.fault == BlockFault::IgnoreMasks { None } else { self.masks[i].as_deref() };
+        let mask = |i: usize| if fault_is!(self.fault, BlockFault::IgnoreMasks) { None } else { self.masks[i].as_deref() };
 
         // MLP branch.
         let mut t_md = pool::take(m * d);
@@ -393,7 +301,7 @@ impl BlockOp {
         }
         let mut dx = vec![0f32; m * d];
         layer_norm::backward_par(x, &dh1, w(P::Ln1G), eps, LnFault::None, &mut dx, dln1g, dln1b);
-        if self.fault != BlockFault::DropSkipGradient {
+        if !fault_is!(self.fault, BlockFault::DropSkipGradient) {
             add_into(&mut dx, &dx1);
         }
         pool::give(dh1);
@@ -451,7 +359,7 @@ impl CustomOp2 for BlockOp {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let _timer = super::prof::timer(super::prof::Slot::BlockFwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::BlockFwd);
         let (x, p) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?);
         self.check(x.len(), p.len())?;
         let (y, saved) = self.forward(x, p)?;
@@ -462,7 +370,7 @@ impl CustomOp2 for BlockOp {
     }
 
     fn bwd(&self, x: &Tensor, p: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let _timer = super::prof::timer(super::prof::Slot::BlockBwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::BlockBwd);
         let grad = grad.contiguous()?;
         let (xg, pg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, p)?, F32Guard::new(NAME, &grad)?);
         let (xs, ps, dys) = (xg.slice(), pg.slice(), dyg.slice());
@@ -491,12 +399,24 @@ pub fn block(
     seq_axis: usize,
     masks: [Option<Vec<f32>>; 2],
 ) -> Result<Tensor> {
-    block_with_fault(x, params, shape, bias, seq_axis, masks, BlockFault::None)
+    apply(x, params, shape, bias, seq_axis, masks, BlockFault::None)
 }
 
 /// [`block`] with a deliberately wrong backward (tests only).
-#[doc(hidden)]
+#[cfg(feature = "fault-injection")]
 pub fn block_with_fault(
+    x: &Tensor,
+    params: &Tensor,
+    shape: BlockShape,
+    bias: Option<&Tensor>,
+    seq_axis: usize,
+    masks: [Option<Vec<f32>>; 2],
+    fault: BlockFault,
+) -> Result<Tensor> {
+    apply(x, params, shape, bias, seq_axis, masks, fault)
+}
+
+fn apply(
     x: &Tensor,
     params: &Tensor,
     shape: BlockShape,

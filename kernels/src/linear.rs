@@ -12,23 +12,19 @@
 //! `dx = dy W`, `dW = dy^T x` (two gemms, `dy^T` read through strides) and `db` = column sums of
 //! `dy` (vectorised, per-thread partial sums).
 
-use super::par::{for_parts, parts_for, OutPtr};
-use super::simd::multiversion;
-use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use crate::fault::fault_is;
+#[cfg(feature = "fault-injection")]
+pub use crate::fault::LinearFault;
+#[cfg(not(feature = "fault-injection"))]
+use crate::fault::LinearFault;
+use crate::par::{for_parts, parts_for, OutPtr};
+use crate::simd::multiversion;
+use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use candle_core::backend::BackendStorage;
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
 const NAME: &str = "fast-linear";
 const MIN_ROWS: usize = 2048;
-
-/// A deliberately wrong backward, for negative controls in tests.
-#[doc(hidden)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LinearFault {
-    None,
-    /// dW = x^T dy laid out [in, out] and reinterpreted as [out, in] (a transposed gradient).
-    TransposedDw,
-}
 
 struct LinearOp {
     fault: LinearFault,
@@ -39,14 +35,14 @@ struct LinearOp {
 impl LinearOp {
     /// Whether the AVX2 kernels run for a product whose vector dimension is `n`.
     fn kernel(&self, n: usize) -> bool {
-        !self.portable && n % 8 == 0 && super::simd::has_avx2_fma() && cfg!(target_arch = "x86_64")
+        !self.portable && n % 8 == 0 && crate::simd::has_avx2_fma() && cfg!(target_arch = "x86_64")
     }
 }
 
 /// `y = x b (+ bias)`, or `y += x b` with `acc`, for x [m, k], b [k, n]: the AVX2 kernel over
 /// row ranges split across threads. Callers check `simd::has_avx2_fma()` and `n % 8 == 0`.
 #[cfg(target_arch = "x86_64")]
-pub(super) fn times_into(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize, acc: bool) {
+pub(crate) fn times_into(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f32], k: usize, n: usize, acc: bool) {
     let m = x.len() / k;
     let yo = OutPtr::new(y);
     for_parts(m, MIN_ROWS, |_, r| {
@@ -54,16 +50,16 @@ pub(super) fn times_into(x: &[f32], b: &[f32], bias: Option<&[f32]>, y: &mut [f3
         // SAFETY: the caller checked the CPU features and n % 8 == 0; disjoint row ranges.
         unsafe {
             if acc {
-                super::gemm_avx2::rows_times_acc(xr, b, yr, k, n)
+                crate::gemm_avx2::rows_times_acc(xr, b, yr, k, n)
             } else {
-                super::gemm_avx2::rows_times(xr, b, bias, yr, k, n)
+                crate::gemm_avx2::rows_times(xr, b, bias, yr, k, n)
             }
         }
     });
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-pub(super) fn times_into(_: &[f32], _: &[f32], _: Option<&[f32]>, _: &mut [f32], _: usize, _: usize, _: bool) {
+pub(crate) fn times_into(_: &[f32], _: &[f32], _: Option<&[f32]>, _: &mut [f32], _: usize, _: usize, _: bool) {
     unreachable!("callers check for AVX2 first")
 }
 
@@ -71,7 +67,7 @@ pub(super) fn times_into(_: &[f32], _: &[f32], _: Option<&[f32]>, _: &mut [f32],
 /// same pass: rows split over threads, per-part partial sums added at the end. Callers check
 /// `simd::has_avx2_fma()` and `i % 8 == 0`.
 #[cfg(target_arch = "x86_64")]
-pub(super) fn at_b_into(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32], db: Option<&mut [f32]>) {
+pub(crate) fn at_b_into(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32], db: Option<&mut [f32]>) {
     let m = a.len() / o;
     let parts = parts_for(m, MIN_ROWS);
     let stride = o * i + o;
@@ -82,7 +78,7 @@ pub(super) fn at_b_into(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32],
         let (cw, cb) = unsafe { po.range(p * stride..(p + 1) * stride) }.split_at_mut(o * i);
         let ar = &a[r.start * o..r.end * o];
         // SAFETY: as in `times_into`.
-        unsafe { super::gemm_avx2::at_b_acc(ar, &b[r.start * i..r.end * i], o, i, cw) };
+        unsafe { crate::gemm_avx2::at_b_acc(ar, &b[r.start * i..r.end * i], o, i, cw) };
         column_sums(ar, cb);
     });
     let (first, rest) = partial.split_at_mut(stride);
@@ -98,12 +94,12 @@ pub(super) fn at_b_into(a: &[f32], b: &[f32], o: usize, i: usize, c: &mut [f32],
 }
 
 #[cfg(not(target_arch = "x86_64"))]
-pub(super) fn at_b_into(_: &[f32], _: &[f32], _: usize, _: usize, _: &mut [f32], _: Option<&mut [f32]>) {
+pub(crate) fn at_b_into(_: &[f32], _: &[f32], _: usize, _: usize, _: &mut [f32], _: Option<&mut [f32]>) {
     unreachable!("callers check for AVX2 first")
 }
 
 /// W [out, in] -> W^T [in, out] (the `b` operand of the forward product).
-pub(super) fn transposed(w: &[f32], out: usize, inp: usize) -> Vec<f32> {
+pub(crate) fn transposed(w: &[f32], out: usize, inp: usize) -> Vec<f32> {
     let mut t = vec![0f32; w.len()];
     for o in 0..out {
         for i in 0..inp {
@@ -125,7 +121,7 @@ multiversion! {
 }
 
 multiversion! {
-    pub(super) fn column_sums(g: &[f32], acc: &mut [f32]) {
+    pub(crate) fn column_sums(g: &[f32], acc: &mut [f32]) {
         let n = acc.len();
         for row in g.chunks_exact(n) {
             for (a, v) in acc.iter_mut().zip(row) {
@@ -160,7 +156,7 @@ impl CustomOp3 for LinearOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let _timer = super::prof::timer(super::prof::Slot::LinearFwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::LinearFwd);
         let (inp, out) = dims_of(l1.dims(), l2.dims(), l3.shape().elem_count())?;
         let (Some((x0, _)), Some((w0, _))) = (l1.contiguous_offsets(), l2.contiguous_offsets()) else {
             bail!("{NAME}: inputs must be contiguous");
@@ -201,7 +197,7 @@ impl CustomOp3 for LinearOp {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let _timer = super::prof::timer(super::prof::Slot::LinearBwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::LinearBwd);
         let (out, inp) = w.dims2()?;
         let m = x.elem_count() / inp.max(1);
         let g2 = grad.detach().contiguous()?.reshape((m, out))?;
@@ -220,10 +216,11 @@ impl CustomOp3 for LinearOp {
             column_sums(gg.slice(), &mut db);
             (g2.matmul(&w.detach())?.reshape(x.dims())?, g2.t()?.matmul(&x2)?)
         };
-        let dw = match self.fault {
-            LinearFault::None => dw,
+        let dw = if fault_is!(self.fault, LinearFault::TransposedDw) {
             // dW^T's memory read as [out, in].
-            LinearFault::TransposedDw => dw.t()?.contiguous()?.reshape((out, inp))?,
+            dw.t()?.contiguous()?.reshape((out, inp))?
+        } else {
+            dw
         };
         let db = tensor(db, b.dims())?;
         Ok((Some(dx), Some(dw), Some(db)))
@@ -233,12 +230,16 @@ impl CustomOp3 for LinearOp {
 /// `x W^T + b` over the last axis of `x` (`W` stored [out, in], as candle's `Linear`), with
 /// gradients for x, W and b. f32 on the CPU only.
 pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
-    linear_with_fault(x, weight, bias, LinearFault::None, false)
+    apply(x, weight, bias, LinearFault::None, false)
 }
 
 /// `linear` with a deliberately wrong backward and/or candle's matmul forced (tests only).
-#[doc(hidden)]
+#[cfg(feature = "fault-injection")]
 pub fn linear_with_fault(x: &Tensor, weight: &Tensor, bias: &Tensor, fault: LinearFault, portable: bool) -> Result<Tensor> {
+    apply(x, weight, bias, fault, portable)
+}
+
+fn apply(x: &Tensor, weight: &Tensor, bias: &Tensor, fault: LinearFault, portable: bool) -> Result<Tensor> {
     for t in [x, weight, bias] {
         check_cpu_f32(NAME, t)?;
     }

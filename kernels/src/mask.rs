@@ -8,8 +8,8 @@
 //! on u32 with good avalanche; `p` is therefore rounded to a multiple of 2^-32. A mask longer
 //! than 2^32 elements takes a new key per 2^32 elements.
 
-use super::par::{for_parts, OutPtr};
-use super::simd::multiversion;
+use crate::par::{for_parts, OutPtr};
+use crate::simd::multiversion;
 
 #[inline(always)]
 fn mix(mut x: u32) -> u32 {

@@ -8,8 +8,8 @@
 //! one pass over the rows adding each gradient row into the `b` row it came from (per-thread
 //! partial sums, added at the end).
 
-use super::par::{for_parts, parts_for, OutPtr};
-use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use crate::par::{for_parts, parts_for, OutPtr};
+use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use candle_core::{bail, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 
 const NAME: &str = "fast-rows";

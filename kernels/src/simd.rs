@@ -22,7 +22,7 @@ macro_rules! multiversion {
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn avx2($($a: $t),*) $(-> $ret)? { inner($($a),*) }
-                if $crate::fast::simd::has_avx2_fma() {
+                if $crate::simd::has_avx2_fma() {
                     // SAFETY: the CPU supports the features `avx2` was compiled for.
                     return unsafe { avx2($($a),*) };
                 }

@@ -4,30 +4,26 @@
 //! Backward: `dx = dy * (Phi(x) + x phi(x))`, `Phi(x) = 0.5 (1 + erf(x / sqrt 2))`,
 //! `phi(x) = exp(-x^2 / 2) / sqrt(2 pi)`, recomputed from x (nothing stored).
 
-use super::par::{for_parts, OutPtr};
-use super::simd::{self, multiversion};
-use super::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+use crate::fault::fault_is;
+#[cfg(feature = "fault-injection")]
+pub use crate::fault::GeluFault;
+#[cfg(not(feature = "fault-injection"))]
+use crate::fault::GeluFault;
+use crate::par::{for_parts, OutPtr};
+use crate::simd::{self, multiversion};
+use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
 const NAME: &str = "fast-gelu-erf";
 const MIN_ITEMS: usize = 1 << 16;
 const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
 
-/// A deliberately wrong backward, for negative controls in tests.
-#[doc(hidden)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GeluFault {
-    None,
-    /// dx = dy * Phi(x): the `x phi(x)` term forgotten.
-    MissingDensityTerm,
-}
-
 struct GeluOp {
     fault: GeluFault,
 }
 
 multiversion! {
-    pub(super) fn fwd(x: &[f32], y: &mut [f32]) {
+    pub(crate) fn fwd(x: &[f32], y: &mut [f32]) {
         for (o, &v) in y.iter_mut().zip(x) {
             *o = 0.5 * v * (1.0 + simd::erf(v * std::f32::consts::FRAC_1_SQRT_2));
         }
@@ -35,7 +31,7 @@ multiversion! {
 }
 
 multiversion! {
-    pub(super) fn bwd_kernel(x: &[f32], dy: &[f32], density: f32, dx: &mut [f32]) {
+    pub(crate) fn bwd_kernel(x: &[f32], dy: &[f32], density: f32, dx: &mut [f32]) {
         for ((o, &v), &g) in dx.iter_mut().zip(x).zip(dy) {
             let cdf = 0.5 * (1.0 + simd::erf(v * std::f32::consts::FRAC_1_SQRT_2));
             let pdf = FRAC_1_SQRT_2PI * simd::exp(-0.5 * v * v);
@@ -50,7 +46,7 @@ impl CustomOp1 for GeluOp {
     }
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let _timer = super::prof::timer(super::prof::Slot::GeluFwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::GeluFwd);
         let x = cpu_f32(NAME, s, l)?;
         let mut y = vec![0f32; x.len()];
         let out = OutPtr::new(&mut y);
@@ -63,12 +59,12 @@ impl CustomOp1 for GeluOp {
     }
 
     fn bwd(&self, x: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
-        let _timer = super::prof::timer(super::prof::Slot::GeluBwd);
+        let _timer = crate::prof::timer(crate::prof::Slot::GeluBwd);
         let grad = grad.contiguous()?;
         let (xg, dyg) = (F32Guard::new(NAME, x)?, F32Guard::new(NAME, &grad)?);
         let (xs, dys) = (xg.slice(), dyg.slice());
         let mut dx = vec![0f32; xs.len()];
-        let density = if self.fault == GeluFault::MissingDensityTerm { 0.0 } else { 1.0 };
+        let density = if fault_is!(self.fault, GeluFault::MissingDensityTerm) { 0.0 } else { 1.0 };
         let out = OutPtr::new(&mut dx);
         for_parts(xs.len(), MIN_ITEMS, |_, r| {
             // SAFETY: disjoint ranges.
@@ -82,12 +78,16 @@ impl CustomOp1 for GeluOp {
 
 /// Exact GELU, `0.5 x (1 + erf(x / sqrt 2))`, with a backward. f32 on the CPU only.
 pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
-    gelu_erf_with_fault(x, GeluFault::None)
+    apply(x, GeluFault::None)
 }
 
 /// `gelu_erf` with a deliberately wrong backward (tests' negative controls only).
-#[doc(hidden)]
+#[cfg(feature = "fault-injection")]
 pub fn gelu_erf_with_fault(x: &Tensor, fault: GeluFault) -> Result<Tensor> {
+    apply(x, fault)
+}
+
+fn apply(x: &Tensor, fault: GeluFault) -> Result<Tensor> {
     check_cpu_f32(NAME, x)?;
     x.contiguous()?.apply_op1(GeluOp { fault })
 }

@@ -1,20 +1,20 @@
-//! `FastCandleGraph`: the reference executor with linear layers, LayerNorm, GELU and attention
-//! replaced by the fused ops of this module. Everything else (dropout and drop path with their
-//! generator included) is the inner [`CandleGraph`]'s, so a training run draws the same masks in
-//! the same order.
+//! `FastCandleGraph`: the reference executor with linear layers, LayerNorm, GELU, attention and
+//! whole transformer blocks replaced by the fused ops of `potr3d_kernels`. Everything else
+//! (dropout and drop path with their generator included) is the inner [`CandleGraph`]'s, so a
+//! training run draws the same masks in the same order.
 
-use super::block::{self as fused, BlockShape};
-use super::{attention, gelu, layer_norm, linear, pool, rows};
 use crate::candle_graph::CandleGraph;
-use crate::graph::{scaled_dot_product_attention, Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
-use crate::lifter::Block;
+use crate::graph::{scaled_dot_product_attention, BlockParams, Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
 use candle_core::{Device, Tensor};
 use potr3d_core::rng::Rng;
+use potr3d_kernels::block::{self as fused, BlockShape};
+use potr3d_kernels::{attention, gelu, layer_norm, linear, pool, rows};
 
 pub struct FastCandleGraph {
     pub inner: CandleGraph,
-    /// Run each transformer block as one fused op (`fast::block`) where it applies; off, the
-    /// blocks are composed of the per-layer fused ops (a lever the training bench measures).
+    /// Run each transformer block as one fused op (`potr3d_kernels::block`) where it applies;
+    /// off, the blocks are composed of the per-layer fused ops (a lever the training bench
+    /// measures).
     pub fused_blocks: bool,
 }
 
@@ -185,27 +185,28 @@ impl Graph for FastCandleGraph {
         self.inner.drop_path(x, p)
     }
 
-    fn fused_block(&mut self, block: &Block, x: &Tensor, bias: Option<&Tensor>, seq_axis: usize) -> GResult<Option<Tensor>> {
-        let parts = block.parts();
-        let shape = BlockShape { dim: parts.dim, hidden: parts.hidden, heads: parts.heads, eps: parts.eps as f32 };
+    fn fused_block(&mut self, block: &BlockParams, x: &Tensor, bias: Option<&Tensor>, seq_axis: usize) -> GResult<Option<Tensor>> {
+        let (a, mlp) = (&block.attn, &block.mlp);
+        let shape = BlockShape { dim: a.dim, hidden: mlp.fc1.bias.value.elem_count(), heads: a.heads, eps: block.norm1.eps as f32 };
+        let params = fused_order(block);
         let usable = self.fused_blocks
             && self.fused(x)
             && x.rank() >= 3
             && seq_axis >= 1
             && seq_axis + 1 < x.rank()
             && (bias.is_none() || seq_axis + 2 == x.rank())
-            && x.dim(candle_core::D::Minus1)? == parts.dim
+            && x.dim(candle_core::D::Minus1)? == a.dim
             && x.dim(0)? > 0
             && shape.supported()
-            && parts.params.iter().all(|p| self.fused(&p.value))
+            && params.iter().all(|p| self.fused(&p.value))
             && bias.is_none_or(|b| self.fused(b));
         if !usable {
             return Ok(None);
         }
-        let params = fused::flat_params(&parts.params.map(|p| &p.value))?;
+        let params = fused::flat_params(&params.map(|p| &p.value))?;
         let (n, batch) = (x.elem_count(), x.dim(0)?);
-        let m1 = self.branch_mask(n, batch, parts.attn_dropout, parts.drop_path);
-        let m2 = self.branch_mask(n, batch, parts.mlp_dropout, parts.drop_path);
+        let m1 = self.branch_mask(n, batch, a.dropout, block.drop_path);
+        let m2 = self.branch_mask(n, batch, mlp.dropout, block.drop_path);
         Ok(Some(fused::block(x, &params, shape, bias, seq_axis, [m1, m2])?))
     }
 
@@ -222,4 +223,28 @@ impl Graph for FastCandleGraph {
         }
         Ok(attention::attention_packed(q, k, v, bias, heads)?)
     }
+}
+
+/// A block's parameters in the order `potr3d_kernels::block::flat_params` takes them (LN1 gamma,
+/// beta; q, k, v, out weight and bias; LN2 gamma, beta; fc1, fc2 weight and bias).
+fn fused_order(b: &BlockParams) -> [&Param; 16] {
+    let (a, m) = (&b.attn, &b.mlp);
+    [
+        &b.norm1.gamma,
+        &b.norm1.beta,
+        &a.q.weight,
+        &a.q.bias,
+        &a.k.weight,
+        &a.k.bias,
+        &a.v.weight,
+        &a.v.bias,
+        &a.out.weight,
+        &a.out.bias,
+        &b.norm2.gamma,
+        &b.norm2.beta,
+        &m.fc1.weight,
+        &m.fc1.bias,
+        &m.fc2.weight,
+        &m.fc2.bias,
+    ]
 }

@@ -1,4 +1,4 @@
-//! The attention kernels of [`super::attention`] written with AVX2+FMA intrinsics, for head
+//! The attention kernels of [`crate::attention`] written with AVX2+FMA intrinsics, for head
 //! dims that are a multiple of 8. Same results and the same negative-control faults as the
 //! portable kernels, but a transposed formulation: per head the scores are held as
 //! S^T [keys, queries], queries along the vector lanes (rounded up to `sq`, a multiple of 8).
@@ -14,8 +14,9 @@
 //! Padded query columns of Q^T and dO^T and padded rows of Q and dO stay zero, which keeps the
 //! padded columns out of every result (dS^T is exactly 0 there).
 
-use super::attention::{AttnFault, Job, Scratch};
-use super::gemm_avx2::{at_b_acc, rows_times};
+use super::job::{Job, Scratch};
+use crate::fault::{fault_is, AttnFault};
+use crate::gemm_avx2::{at_b_acc, rows_times};
 use std::arch::x86_64::*;
 
 /// exp(x) for x <= 0 (as in a max-subtracted softmax): Cody-Waite reduction and a degree-7
@@ -176,7 +177,7 @@ pub(super) unsafe fn bwd_block<const DH: usize>(job: &Job, dout: &[f32], dq: &mu
         let (p, ds) = (pt.as_ptr(), dst.as_mut_ptr());
         for c in (0..q).step_by(8) {
             let mut d = _mm256_setzero_ps();
-            if job.fault != AttnFault::MissingSoftmaxCorrection {
+            if !fault_is!(job.fault, AttnFault::MissingSoftmaxCorrection) {
                 for j in 0..n {
                     d = _mm256_fmadd_ps(_mm256_loadu_ps(p.add(j * q + c)), _mm256_loadu_ps(ds.add(j * q + c)), d);
                 }
@@ -193,7 +194,7 @@ pub(super) unsafe fn bwd_block<const DH: usize>(job: &Job, dout: &[f32], dq: &mu
         at_b_acc(&sc.ks[..n * DH], dst, DH, q, t);
         store_transposed::<DH>(job, h, t, job.scale, dq);
         // dK = dS^T Q (q scaled), or the wrong orientation dK_i = sum_j dS_ij q_j.
-        if job.fault == AttnFault::TransposedDk {
+        if fault_is!(job.fault, AttnFault::TransposedDk) {
             let t = &mut sc.ot[..DH * q];
             t.fill(0.0);
             at_b_acc(&sc.qs[..n * DH], dst, DH, q, t);
