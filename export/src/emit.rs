@@ -1,6 +1,8 @@
 //! The ONNX back end: one small emitter per `Graph` operation.
 
-use potr3d_model::graph::{scaled_dot_product_attention, Dim, GResult, Graph, GraphError, LayerNormParams, LinearParams, Param};
+use potr3d_model::graph::{
+    scaled_dot_product_attention, Dim, Elementwise, GResult, Graph, GraphError, LayerNormParams, LinearParams, Param,
+};
 use std::collections::HashMap;
 use tract_onnx::pb;
 use tract_onnx::pb::tensor_proto::DataType;
@@ -256,21 +258,13 @@ impl Graph for OnnxGraph {
         Ok(self.node("Expand", &[&x.name, &shape.name], vec![], like.rank.max(x.rank), x.elem))
     }
 
-    fn add(&mut self, a: &Value, b: &Value) -> GResult<Value> {
-        Ok(self.binary("Add", a, b))
-    }
-    fn sub(&mut self, a: &Value, b: &Value) -> GResult<Value> {
-        Ok(self.binary("Sub", a, b))
-    }
-    fn mul(&mut self, a: &Value, b: &Value) -> GResult<Value> {
-        Ok(self.binary("Mul", a, b))
-    }
-    fn div(&mut self, a: &Value, b: &Value) -> GResult<Value> {
-        Ok(self.binary("Div", a, b))
-    }
-
-    fn sqrt(&mut self, x: &Value) -> GResult<Value> {
-        Ok(self.node("Sqrt", &[&x.name], vec![], x.rank, x.elem))
+    fn elementwise(&mut self, op: Elementwise, xs: &[&Value]) -> GResult<Value> {
+        if xs.len() != op.arity() {
+            return Err(Self::error(format!("{op:?} takes {} operands, given {}", op.arity(), xs.len())));
+        }
+        let names: Vec<&str> = xs.iter().map(|x| x.name.as_str()).collect();
+        let rank = xs.iter().map(|x| x.rank).max().unwrap_or(0);
+        Ok(self.node(op.onnx_op(), &names, vec![], rank, xs[0].elem))
     }
 
     fn matmul(&mut self, a: &Value, b: &Value) -> GResult<Value> {

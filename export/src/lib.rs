@@ -15,7 +15,7 @@ mod emit;
 mod fault;
 pub mod metadata;
 
-pub use emit::{OnnxGraph, Value};
+pub use emit::{OnnxGraph, SymDim, Value};
 #[cfg(feature = "fault-injection")]
 pub use fault::{export_to_file_with_fault, export_with_fault, Sabotage};
 pub use metadata::ModelMetadata;

@@ -1,7 +1,7 @@
 //! Executes the lifter's forward with candle tensors. With `train` set, dropout and drop path
 //! are active and draw their masks from the seeded generator; everything stays differentiable.
 
-use crate::graph::{Dim, GResult, Graph, GraphError, LayerNormParams, LinearParams, Param};
+use crate::graph::{Dim, Elementwise, GResult, Graph, GraphError, LayerNormParams, LinearParams, Param};
 use candle_core::{DType, Device, Tensor, D};
 use potr3d_core::rng::Rng;
 
@@ -120,21 +120,8 @@ impl Graph for CandleGraph {
         Ok(x.broadcast_as(like.shape())?.contiguous()?)
     }
 
-    fn add(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        Ok(a.broadcast_add(b)?)
-    }
-    fn sub(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        Ok(a.broadcast_sub(b)?)
-    }
-    fn mul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        Ok(a.broadcast_mul(b)?)
-    }
-    fn div(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        Ok(a.broadcast_div(b)?)
-    }
-
-    fn sqrt(&mut self, x: &Tensor) -> GResult<Tensor> {
-        Ok(x.sqrt()?)
+    fn elementwise(&mut self, op: Elementwise, xs: &[&Tensor]) -> GResult<Tensor> {
+        op.candle(xs)
     }
 
     fn matmul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {

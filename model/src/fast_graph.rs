@@ -4,7 +4,7 @@
 //! training run draws the same masks in the same order.
 
 use crate::candle_graph::CandleGraph;
-use crate::graph::{scaled_dot_product_attention, BlockParams, Dim, GResult, Graph, LayerNormParams, LinearParams, Param};
+use crate::graph::{scaled_dot_product_attention, BlockParams, Dim, Elementwise, GResult, Graph, LayerNormParams, LinearParams, Param};
 use candle_core::{Device, Tensor};
 use potr3d_core::rng::Rng;
 use potr3d_kernels::block::{self as fused, BlockShape};
@@ -104,27 +104,18 @@ impl Graph for FastCandleGraph {
     fn expand_like(&mut self, x: &Tensor, like: &Tensor) -> GResult<Tensor> {
         self.inner.expand_like(x, like)
     }
-    fn add(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        // A row-broadcast operand (positional encodings, biases) gets its gradient in one pass.
-        if self.fused(a) && self.fused(b) && a.elem_count() != b.elem_count() {
-            let (big, small) = if a.elem_count() > b.elem_count() { (a, b) } else { (b, a) };
-            if let Some(y) = rows::add_rows(big, small)? {
-                return Ok(y);
+    fn elementwise(&mut self, op: Elementwise, xs: &[&Tensor]) -> GResult<Tensor> {
+        // A row-broadcast operand of an Add (positional encodings, biases) gets its gradient in
+        // one pass.
+        if let (Elementwise::Add, [a, b]) = (op, xs) {
+            if self.fused(a) && self.fused(b) && a.elem_count() != b.elem_count() {
+                let (big, small) = if a.elem_count() > b.elem_count() { (a, b) } else { (b, a) };
+                if let Some(y) = rows::add_rows(big, small)? {
+                    return Ok(y);
+                }
             }
         }
-        self.inner.add(a, b)
-    }
-    fn sub(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        self.inner.sub(a, b)
-    }
-    fn mul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        self.inner.mul(a, b)
-    }
-    fn div(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
-        self.inner.div(a, b)
-    }
-    fn sqrt(&mut self, x: &Tensor) -> GResult<Tensor> {
-        self.inner.sqrt(x)
+        self.inner.elementwise(op, xs)
     }
     fn matmul(&mut self, a: &Tensor, b: &Tensor) -> GResult<Tensor> {
         self.inner.matmul(a, b)

@@ -80,6 +80,58 @@ pub struct BlockParams {
     pub drop_path: f64,
 }
 
+/// The element-wise f32 operations (numpy broadcasting). Each is defined here once: its arity,
+/// its candle execution ([`Elementwise::candle`]) and its ONNX operator
+/// ([`Elementwise::onnx_op`]). Adding one is a variant, an entry in [`Elementwise::ALL`] and
+/// an arm in each match below (the compiler asks for both); every executor and the exporter take
+/// it through [`Graph::elementwise`] unchanged, and `export/tests/elementwise.rs` runs each op of
+/// `ALL` in candle, in the fused executor and, exported, in tract. The runtime accepts only the
+/// ONNX ops of `potr3d_core::contract::OPS` (`export/tests/contract.rs` keeps the two in step).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Elementwise {
+    Add,
+    Sub,
+    Mul,
+    Div,
+    Sqrt,
+}
+
+impl Elementwise {
+    pub const ALL: &'static [Elementwise] = &[Elementwise::Add, Elementwise::Sub, Elementwise::Mul, Elementwise::Div, Elementwise::Sqrt];
+
+    pub fn arity(self) -> usize {
+        match self {
+            Elementwise::Add | Elementwise::Sub | Elementwise::Mul | Elementwise::Div => 2,
+            Elementwise::Sqrt => 1,
+        }
+    }
+
+    /// The ONNX operator (default domain) with the same semantics.
+    pub fn onnx_op(self) -> &'static str {
+        match self {
+            Elementwise::Add => "Add",
+            Elementwise::Sub => "Sub",
+            Elementwise::Mul => "Mul",
+            Elementwise::Div => "Div",
+            Elementwise::Sqrt => "Sqrt",
+        }
+    }
+
+    /// The op on candle tensors (differentiable).
+    pub fn candle(self, xs: &[&Tensor]) -> GResult<Tensor> {
+        if xs.len() != self.arity() {
+            return Err(GraphError::Emit(format!("{self:?} takes {} operands, given {}", self.arity(), xs.len())));
+        }
+        Ok(match self {
+            Elementwise::Add => xs[0].broadcast_add(xs[1])?,
+            Elementwise::Sub => xs[0].broadcast_sub(xs[1])?,
+            Elementwise::Mul => xs[0].broadcast_mul(xs[1])?,
+            Elementwise::Div => xs[0].broadcast_div(xs[1])?,
+            Elementwise::Sqrt => xs[0].sqrt()?,
+        })
+    }
+}
+
 pub trait Graph {
     type T: Clone;
 
@@ -100,13 +152,24 @@ pub trait Graph {
     /// Broadcasts `x` to the shape of `like`.
     fn expand_like(&mut self, x: &Self::T, like: &Self::T) -> GResult<Self::T>;
 
-    // Arithmetic with numpy broadcasting.
-    fn add(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
-    fn sub(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
-    fn mul(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
-    fn div(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
+    // Arithmetic with numpy broadcasting: one entry point for every op of [`Elementwise`].
+    fn elementwise(&mut self, op: Elementwise, xs: &[&Self::T]) -> GResult<Self::T>;
+    fn add(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T> {
+        self.elementwise(Elementwise::Add, &[a, b])
+    }
+    fn sub(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T> {
+        self.elementwise(Elementwise::Sub, &[a, b])
+    }
+    fn mul(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T> {
+        self.elementwise(Elementwise::Mul, &[a, b])
+    }
+    fn div(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T> {
+        self.elementwise(Elementwise::Div, &[a, b])
+    }
     /// Element-wise square root.
-    fn sqrt(&mut self, x: &Self::T) -> GResult<Self::T>;
+    fn sqrt(&mut self, x: &Self::T) -> GResult<Self::T> {
+        self.elementwise(Elementwise::Sqrt, &[x])
+    }
     /// Batched matrix product over the last two axes; both operands have the same rank.
     fn matmul(&mut self, a: &Self::T, b: &Self::T) -> GResult<Self::T>;
     fn softmax_last(&mut self, x: &Self::T) -> GResult<Self::T>;
