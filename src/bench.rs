@@ -5,8 +5,9 @@
 use crate::input;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
-use potr3d_model::{Config, Lifter};
+use potr3d_model::Config;
 use potr3d_runtime::{LiftOptions, Model};
+use potr3d_train::bench::{candle_matmul_peak, median, time_path, StepTimes, TrainPath};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -96,86 +97,6 @@ fn bench_augment(data: PathBuf, count: usize, seed: u64) -> Result<()> {
         count as f64 / times[0]
     );
     Ok(())
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-/// One training path's medians over the timed steps.
-#[derive(serde::Serialize, serde::Deserialize)]
-struct StepTimes {
-    forward: f64,
-    backward: f64,
-    update: f64,
-    step: f64,
-}
-
-/// Times `steps` training steps of one path (after one warm-up step) on the same seeded batches.
-/// The training paths the bench compares, each one lever further than the last.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum TrainPath {
-    /// `CandleGraph`: the reference composition of candle ops.
-    Naive,
-    /// `FastCandleGraph` with whole-block fusion off: LayerNorm, GELU, attention and linear
-    /// layers as fused ops, the blocks composed of them.
-    FusedOps,
-    /// `FastCandleGraph` as the trainer uses it: each transformer block one fused op.
-    FusedBlocks,
-}
-
-impl TrainPath {
-    fn parse(s: &str) -> Result<Self> {
-        Ok(match s {
-            "naive" => TrainPath::Naive,
-            "fused-ops" => TrainPath::FusedOps,
-            "fused-blocks" => TrainPath::FusedBlocks,
-            other => bail!("--only: unknown path {other:?} (naive, fused-ops, fused-blocks)"),
-        })
-    }
-}
-
-fn time_path(cfg: &Config, batches: &[potr3d_train::step::TrainBatch], path: TrainPath, seed: u64) -> Result<StepTimes> {
-    use potr3d_train::step::{train_step_with, AdamW, StepOptions, TrainableLifter};
-    let dev = candle_core::Device::Cpu;
-    let model = TrainableLifter::new(&Lifter::random(cfg, seed, &dev)?, &dev)?;
-    let mut opt = AdamW::new(model.vars.clone(), Default::default())?;
-    let o = StepOptions::default();
-    let (mut fwd, mut bwd, mut upd, mut total) = (vec![], vec![], vec![], vec![]);
-    for (s, b) in batches.iter().enumerate() {
-        let rng = potr3d_core::rng::Rng::stream(seed, s as u64);
-        let t0 = std::time::Instant::now();
-        let st = match path {
-            TrainPath::Naive => train_step_with(&model, &mut opt, b, &mut potr3d_model::CandleGraph::training(&dev, rng), o)?,
-            TrainPath::FusedOps => {
-                train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng).with_fused_blocks(false), o)?
-            }
-            TrainPath::FusedBlocks => train_step_with(&model, &mut opt, b, &mut potr3d_model::fast_graph_training(&dev, rng), o)?,
-        };
-        let dt = t0.elapsed().as_secs_f64();
-        if s > 0 {
-            fwd.push(st.forward_s);
-            bwd.push(st.backward_s);
-            upd.push(st.update_s);
-            total.push(dt);
-        }
-    }
-    Ok(StepTimes { forward: median(&mut fwd), backward: median(&mut bwd), update: median(&mut upd), step: median(&mut total) })
-}
-
-/// GFLOP/s of a 1024^3 f32 matmul through candle (the gemm crate), median of 10.
-fn candle_matmul_peak() -> Result<f64> {
-    let n = 1024;
-    let a = candle_core::Tensor::randn(0f32, 1.0, (n, n), &candle_core::Device::Cpu)?;
-    a.matmul(&a)?;
-    let mut t = vec![];
-    for _ in 0..10 {
-        let t0 = std::time::Instant::now();
-        std::hint::black_box(a.matmul(&a)?);
-        t.push(t0.elapsed().as_secs_f64());
-    }
-    Ok(2.0 * (n * n * n) as f64 / median(&mut t) * 1e-9)
 }
 
 /// `potr3d bench train`: the naive candle path with glibc's default allocator (timed in a child

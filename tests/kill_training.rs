@@ -32,7 +32,7 @@ fn config() -> TrainConfig {
     }
 }
 
-/// The motions as `potr3d train` loads them (src/data.rs): body15 at 30 fps, named by their
+/// The motions as `potr3d train` loads them (augment/src/dataset.rs): body15 at 30 fps, named by their
 /// path inside the data folder.
 fn motions(data: &Path) -> Vec<potr3d_augment::Sequence> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(data).unwrap().map(|e| e.unwrap().path()).collect();

@@ -676,7 +676,7 @@ fn bad_config_files_are_refused() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Motion capture (BVH) folders at the CLI (the reader's own cases are in mocap/src/bvh.rs)
+// Motion capture (BVH) folders at the CLI (the reader's own cases are in mocap/src/bvh/)
 
 fn augment_refuses(case: &str, files: &[(&str, &[u8])], want: &str) {
     let dir = scratch(case);

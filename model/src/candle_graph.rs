@@ -140,7 +140,7 @@ impl Graph for CandleGraph {
     }
 
     fn softmax_last(&mut self, x: &Tensor) -> GResult<Tensor> {
-        // `ops::softmax_last_dim` has no backward pass (STACK.md); this one does.
+        // `ops::softmax_last_dim` has no backward pass (ARCHITECTURE.md, "Facts the code relies on"); this one does.
         Ok(candle_nn::ops::softmax(x, D::Minus1)?)
     }
 
@@ -182,7 +182,7 @@ impl Graph for CandleGraph {
     }
 
     fn layer_norm(&mut self, x: &Tensor, p: &LayerNormParams) -> GResult<Tensor> {
-        // Built from differentiable ops: candle_nn's fast LayerNorm has no backward (STACK.md).
+        // Built from differentiable ops: candle_nn's fast LayerNorm has no backward (ARCHITECTURE.md, "Facts the code relies on").
         let mean = x.mean_keepdim(D::Minus1)?;
         let xc = x.broadcast_sub(&mean)?;
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;

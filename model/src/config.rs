@@ -70,7 +70,7 @@ fn default_root_size_prior() -> f32 {
 
 impl Default for Config {
     /// The default config: small enough to train on two CPU cores, the shape measured in
-    /// ../shared/STACK.md.
+    /// docs/performance.md.
     fn default() -> Self {
         Config {
             name: "potr3d-d64-l3".into(),

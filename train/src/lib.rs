@@ -6,8 +6,10 @@
 //! - [`config`]: the training config, the loss and best-model choices, the learning-rate schedule;
 //! - [`trainer`]: a run folder (checkpoints, log, best model) and its resume;
 //! - [`probe`]: the input-sensitivity probe logged at every validation;
-//! - [`run`]: the loop `potr3d train` runs, with progress, validation and the loss plot.
+//! - [`run`]: the loop `potr3d train` runs, with progress, validation and the loss plot;
+//! - [`bench`]: timing the training step's paths side by side.
 
+pub mod bench;
 pub mod config;
 pub mod loss;
 pub mod probe;
