@@ -1,6 +1,6 @@
 //! The inputs `potr3d lift` takes, wired from their parts: the format is recognised and read by
-//! `potr3d_core::formats` (a `potr3d.tracks2d.v1` file, or the COCO keypoint results a 2D pose
-//! estimator writes), detections are tracked by `potr3d_track` when they carry no identities,
+//! `potr3d_core::formats` (a `potr3d.tracks2d.v1` file, or what a 2D pose estimator writes: COCO
+//! keypoint results, AlphaPose results), detections are tracked by `potr3d_track` when they carry no identities,
 //! and the camera flags are applied here.
 
 use anyhow::{bail, Context, Result};
@@ -19,7 +19,16 @@ pub struct CameraFlags {
 #[derive(Debug, Clone)]
 pub enum InputKind {
     Tracks2d,
-    Coco { detections: usize, tracked: bool, tracks: usize, skipped_categories: usize, skipped_empty: usize },
+    /// A detector's output ("COCO results", "AlphaPose results"), tracked here when it had no ids.
+    Detections {
+        title: &'static str,
+        detections: usize,
+        tracked: bool,
+        tracks: usize,
+        skipped_categories: usize,
+        skipped_empty: usize,
+        clamped_scores: usize,
+    },
 }
 
 /// Parses "1920x1080".
@@ -32,9 +41,9 @@ pub fn parse_image_size(s: &str) -> Result<ImageSize, String> {
     }
 }
 
-/// Whether `potr3d lift` reads `path` whole: true for every input but a tracks2d file (today,
-/// COCO results), which is streamed. Only the head of the file is read.
-pub fn is_coco_file(path: &Path) -> Result<bool> {
+/// Whether `potr3d lift` reads `path` whole: true for every input but a tracks2d file (a
+/// detector's output), which is streamed. Only the head of the file is read.
+pub fn is_read_whole(path: &Path) -> Result<bool> {
     let head = Head::read(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
     Ok(formats::detect(&head).name() != Tracks2dReader.name())
 }
@@ -66,12 +75,14 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
     let tracked = potr3d_track::track_detections(&detections, &potr3d_track::TrackerConfig::default())
         .with_context(|| format!("{name}: tracking"))?;
     let focal = camera.focal.unwrap_or(DEFAULT_FOCAL_PX);
-    let kind = InputKind::Coco {
+    let kind = InputKind::Detections {
+        title: reader.title(),
         detections: detections.count(),
         tracked: tracked.by_tracker,
         tracks: tracked.track_count(),
         skipped_categories: detections.skipped.other_categories,
         skipped_empty: detections.skipped.all_zero,
+        clamped_scores: detections.skipped.clamped_scores,
     };
     let file = Tracks2dFile {
         format: TRACKS2D_FORMAT.into(),

@@ -335,7 +335,7 @@ fn lift(a: LiftArgs) -> Result<()> {
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
-    if a.render.is_none() && !input::is_coco_file(&a.input)? {
+    if a.render.is_none() && !input::is_read_whole(&a.input)? {
         match lift_streaming(&a, &model)? {
             Streamed::Done(_) => return Ok(()),
             Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
@@ -352,12 +352,15 @@ fn lift(a: LiftArgs) -> Result<()> {
         (None, input::InputKind::Tracks2d) => TooManyPersons::Refuse,
         (None, _) => TooManyPersons::KeepMostConfident,
     };
-    if let input::InputKind::Coco { detections, tracked, tracks, skipped_categories, skipped_empty } = &kind {
+    if let input::InputKind::Detections { title, detections, tracked, tracks, skipped_categories, skipped_empty, clamped_scores } = &kind {
         println!(
-            "COCO results: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
+            "{title}: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
             if *tracked { " without ids" } else { " with track ids" },
             if *tracked { " found by the tracker" } else { "" }
         );
+        if *clamped_scores > 0 {
+            eprintln!("warning: {clamped_scores} keypoint scores above 1 were read as 1");
+        }
     }
     let bar = ProgressBar::new(0)
         .with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));

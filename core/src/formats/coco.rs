@@ -76,6 +76,45 @@ pub fn read_coco(path: &Path) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatErr
 }
 
 pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatError> {
+    detections_from_bytes(bytes, name, &Dialect::COCO)
+}
+
+/// What tells one detector's list-of-detections JSON from another's: the keypoint counts it
+/// writes (the COCO-17 body points always come first), the keys of its box and identity, and
+/// whether keypoint scores slightly above 1 are clamped (AlphaPose writes them).
+pub(crate) struct Dialect {
+    /// What the files are called in messages.
+    pub title: &'static str,
+    /// What their detections are called ("a JSON list of COCO keypoint detections").
+    pub list_name: &'static str,
+    /// Accepted keypoint counts (points, not numbers), the first 17 of which are COCO-17's.
+    pub keypoint_counts: &'static [usize],
+    pub bbox_key: &'static str,
+    pub id_keys: &'static [&'static str],
+    pub clamp_scores_above_one: bool,
+}
+
+impl Dialect {
+    pub const COCO: Dialect = Dialect {
+        title: "COCO results",
+        list_name: "COCO",
+        keypoint_counts: &[17],
+        bbox_key: "bbox",
+        id_keys: &["track_id", "id"],
+        clamp_scores_above_one: false,
+    };
+}
+
+/// An identity: an integer, or a list holding one integer (AlphaPose writes `"idx": [3]` when it
+/// merged tracks).
+fn identity(v: &Value) -> Option<i64> {
+    match v {
+        Value::Array(a) if a.len() == 1 => a[0].as_i64(),
+        other => other.as_i64(),
+    }
+}
+
+pub(crate) fn detections_from_bytes(bytes: &[u8], name: &str, dialect: &Dialect) -> Result<(Vec<CocoFrame>, CocoSkipped), FormatError> {
     let text =
         std::str::from_utf8(bytes).map_err(|e| err(name, format!("byte {}", e.valid_up_to()), "the file is not valid UTF-8 text"))?;
     if text.trim().is_empty() {
@@ -88,7 +127,7 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
         Value::Object(o) if o.contains_key("annotations") => {
             o["annotations"].as_array().ok_or_else(|| err(name, "annotations", "must be a list"))?
         }
-        _ => return Err(err(name, "file", "expected a JSON list of COCO keypoint detections")),
+        _ => return Err(err(name, "file", format!("expected a JSON list of {} keypoint detections", dialect.list_name))),
     };
     let mut skipped = CocoSkipped::default();
     let mut by_frame: std::collections::BTreeMap<u64, Vec<CocoDetection>> = Default::default();
@@ -106,8 +145,22 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
         let frame = frame_of(v).ok_or_else(|| err(name, &place, "no image_id or frame field"))?.map_err(|m| err(name, &place, m))?;
         let kps =
             v.get("keypoints").and_then(|k| k.as_array()).ok_or_else(|| err(name, &place, "keypoints must be a list of 51 numbers"))?;
-        if kps.len() != 51 {
-            return Err(err(name, &place, format!("keypoints has {} numbers; COCO-17 needs 51 (x, y, score for each)", kps.len())));
+        if !dialect.keypoint_counts.iter().any(|&c| kps.len() == 3 * c) {
+            let need: Vec<String> = dialect.keypoint_counts.iter().map(|c| (3 * c).to_string()).collect();
+            return Err(err(
+                name,
+                &place,
+                if dialect.keypoint_counts == [17] {
+                    format!("keypoints has {} numbers; COCO-17 needs 51 (x, y, score for each)", kps.len())
+                } else {
+                    format!(
+                        "keypoints has {} numbers; {} writes {} (x, y, score for each point)",
+                        kps.len(),
+                        dialect.title,
+                        need.join(", ")
+                    )
+                },
+            ));
         }
         let mut keypoints = [Keypoint2 { x: 0.0, y: 0.0, score: 0.0 }; 17];
         for (j, k) in keypoints.iter_mut().enumerate() {
@@ -118,6 +171,12 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
             if !x.is_finite() || !y.is_finite() {
                 return Err(err(name, format!("{place} keypoint {j}"), format!("coordinates must be finite, found ({x}, {y})")));
             }
+            let s = if dialect.clamp_scores_above_one && s > 1.0 && s.is_finite() {
+                skipped.clamped_scores += 1;
+                1.0
+            } else {
+                s
+            };
             if !(0.0..=1.0).contains(&s) {
                 return Err(err(name, format!("{place} keypoint {j}"), format!("score must be in [0, 1], found {s}")));
             }
@@ -131,21 +190,26 @@ pub fn coco_from_bytes(bytes: &[u8], name: &str) -> Result<(Vec<CocoFrame>, Coco
             Some(s) => number(s).filter(|s| s.is_finite()).ok_or_else(|| err(name, &place, "score must be a number"))?,
             None => keypoints.iter().map(|k| k.score).sum::<f32>() / 17.0,
         };
-        let bbox = match v.get("bbox") {
+        let bbox = match v.get(dialect.bbox_key) {
             None | Some(Value::Null) => None,
             Some(b) => {
-                let a = b.as_array().filter(|a| a.len() == 4).ok_or_else(|| err(name, &place, "bbox must be [x, y, width, height]"))?;
+                let a = b
+                    .as_array()
+                    .filter(|a| a.len() == 4)
+                    .ok_or_else(|| err(name, &place, format!("{} must be [x, y, width, height]", dialect.bbox_key)))?;
                 let mut out = [0f32; 4];
                 for (o, x) in out.iter_mut().zip(a) {
-                    *o = number(x).filter(|v| v.is_finite()).ok_or_else(|| err(name, &place, "bbox values must be finite numbers"))?;
+                    *o = number(x)
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| err(name, &place, format!("{} values must be finite numbers", dialect.bbox_key)))?;
                 }
                 if out[2] < 0.0 || out[3] < 0.0 {
-                    return Err(err(name, &place, "bbox width and height must not be negative"));
+                    return Err(err(name, &place, format!("{} width and height must not be negative", dialect.bbox_key)));
                 }
                 Some(out)
             }
         };
-        let track_id = v.get("track_id").or_else(|| v.get("id")).and_then(|t| t.as_i64());
+        let track_id = dialect.id_keys.iter().find_map(|k| v.get(*k)).and_then(identity);
         let embedding = match v.get("embedding") {
             None | Some(Value::Null) => None,
             Some(e) => Some(
@@ -202,25 +266,30 @@ impl Reader for CocoReader {
 
     fn read(&self, bytes: &[u8], source_name: &str, _threshold: f32) -> Result<Input, FormatError> {
         let (frames, skipped) = coco_from_bytes(bytes, source_name)?;
-        let frames = frames
-            .into_iter()
-            .map(|f| DetectionFrame {
-                frame: f.frame,
-                detections: f
-                    .detections
-                    .into_iter()
-                    .map(|d| PersonDetection {
-                        keypoints: d.keypoints.to_vec(),
-                        score: d.score,
-                        bbox: d.bbox,
-                        track_id: d.track_id,
-                        embedding: d.embedding,
-                    })
-                    .collect(),
-            })
-            .collect();
-        Ok(Input::Detections(Detections { layout: Layout::Coco17, frames, skipped }))
+        Ok(as_input(frames, skipped))
     }
+}
+
+/// COCO-17 detections as the [`Input`] of a detector reader.
+pub(crate) fn as_input(frames: Vec<CocoFrame>, skipped: CocoSkipped) -> Input {
+    let frames = frames
+        .into_iter()
+        .map(|f| DetectionFrame {
+            frame: f.frame,
+            detections: f
+                .detections
+                .into_iter()
+                .map(|d| PersonDetection {
+                    keypoints: d.keypoints.to_vec(),
+                    score: d.score,
+                    bbox: d.bbox,
+                    track_id: d.track_id,
+                    embedding: d.embedding,
+                })
+                .collect(),
+        })
+        .collect();
+    Input::Detections(Detections { layout: Layout::Coco17, frames, skipped })
 }
 
 #[cfg(test)]
@@ -242,7 +311,7 @@ mod tests {
         assert_eq!(frames.iter().map(|f| f.frame).collect::<Vec<_>>(), vec![3, 4, 5]);
         assert_eq!(frames[0].detections.len(), 1);
         assert!(frames[1].detections.is_empty()); // frame 4 had only a non-person and a placeholder
-        assert_eq!(skipped, CocoSkipped { other_categories: 1, all_zero: 1 });
+        assert_eq!(skipped, CocoSkipped { other_categories: 1, all_zero: 1, clamped_scores: 0 });
         assert_eq!(frames[2].detections[0].keypoints[2].x, 12.0);
     }
 

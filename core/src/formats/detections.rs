@@ -43,6 +43,9 @@ pub struct Skipped {
     pub other_categories: usize,
     /// Placeholders whose keypoints are all zero (x, y and score).
     pub all_zero: usize,
+    /// Keypoint scores above 1 (AlphaPose writes up to about 1.1) read as 1; not skipped, counted
+    /// for the warning.
+    pub clamped_scores: usize,
 }
 
 impl Detections {

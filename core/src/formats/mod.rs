@@ -4,7 +4,8 @@
 //! - `potr3d.tracks2d.v1` (tracked 2D keypoints in): the types and whole-file reader in
 //!   `tracks2d`, the checks both its readers make in `tracks2d_check`, the one-pass reader
 //!   (`stream_tracks2d`) in `tracks2d_stream` with its serde visitors in `tracks2d_visit`;
-//! - COCO keypoint results, what 2D pose estimators write: [`coco`];
+//! - COCO keypoint results, what 2D pose estimators write: [`coco`]; AlphaPose's results in its
+//!   dialect of them (17 to 136 points, scores above 1, `box`, `idx`): [`alphapose`];
 //! - `potr3d.poses3d.v1` (metric 3D joints out): `poses3d`;
 //! - writing outputs: whole files atomically (`atomic`), long ones a frame at a time
 //!   (`frames_writer`).
@@ -17,6 +18,7 @@
 //! detector's [`Detections`], which the tracker (`potr3d_track::track_detections`) makes into
 //! tracks. A new input format is a new module with a `Reader` and a line in [`readers`].
 
+pub mod alphapose;
 mod atomic;
 pub mod coco;
 mod detections;
@@ -32,6 +34,7 @@ mod utf8;
 #[cfg(test)]
 mod fixtures;
 
+pub use alphapose::AlphaPoseReader;
 pub use atomic::{write_atomic, AtomicFile};
 pub use coco::CocoReader;
 pub use detections::{DetectionFrame, Detections, PersonDetection, Skipped};
@@ -131,7 +134,8 @@ fn first_non_blank(bytes: &[u8]) -> Option<u8> {
 
 /// Every input reader, in the order [`detect`] asks them.
 pub fn readers() -> &'static [&'static dyn Reader] {
-    &[&Tracks2dReader, &CocoReader]
+    // AlphaPose before COCO: its files are COCO-like lists that COCO's reader would claim.
+    &[&Tracks2dReader, &AlphaPoseReader, &CocoReader]
 }
 
 /// The first reader of [`readers`] that claims a file starting with `head`; the tracks2d reader
@@ -202,7 +206,7 @@ mod tests {
             assert_eq!(reader_by_name(r.name()).map(|r| r.name()), Some(r.name()));
         }
         assert!(reader_by_name("openpose").is_none());
-        assert_eq!(readers().iter().map(|r| r.name()).collect::<Vec<_>>(), ["tracks2d", "coco"]);
+        assert_eq!(readers().iter().map(|r| r.name()).collect::<Vec<_>>(), ["tracks2d", "alphapose", "coco"]);
     }
 
     #[test]
