@@ -223,7 +223,10 @@ fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize)
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("dets.json");
     std::fs::write(&path, serde_json::to_vec(&coco)?)?;
-    let flags = input::CameraFlags { image_size: Some(potr3d_core::ImageSize { width: 1280.0, height: 720.0 }), focal: Some(1000.0) };
+    let flags = input::CameraFlags {
+        image_size: Some(potr3d_core::ImageSize { width: 1280.0, height: 720.0 }),
+        camera: Some(potr3d_core::camera::CameraOverride::Focal(1000.0)),
+    };
     let (mut track_s, mut lift_s, mut total_s) = (vec![], vec![], vec![]);
     for _ in 0..repeats + 1 {
         let t0 = std::time::Instant::now();

@@ -4,7 +4,7 @@
 //! and the camera flags are applied here.
 
 use anyhow::{bail, Context, Result};
-use potr3d_core::camera::{ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
+use potr3d_core::camera::{CameraOverride, ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
 use potr3d_core::formats::{self, Head, Input, Reader, Tracks2d, Tracks2dFile, Tracks2dReader, TRACKS2D_FORMAT};
 use std::path::Path;
 
@@ -12,7 +12,8 @@ use std::path::Path;
 #[derive(Debug, Clone, Default)]
 pub struct CameraFlags {
     pub image_size: Option<ImageSize>,
-    pub focal: Option<f32>,
+    /// --focal, --camera or --fov.
+    pub camera: Option<CameraOverride>,
 }
 
 /// How the input was read, for the user.
@@ -56,9 +57,8 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
     let reader = formats::detect(&Head::of(&bytes));
     let detections = match reader.read(&bytes, &name, threshold)? {
         Input::Tracked(mut tracks) => {
-            if let Some(f) = camera.focal {
-                tracks.camera.fx = f;
-                tracks.camera.fy = f;
+            if let Some(o) = camera.camera {
+                tracks.camera = o.apply(tracks.image, tracks.camera);
                 tracks.camera_defaulted = false;
             }
             return Ok((tracks, InputKind::Tracks2d));
@@ -74,7 +74,8 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
     }
     let tracked = potr3d_track::track_detections(&detections, &potr3d_track::TrackerConfig::default())
         .with_context(|| format!("{name}: tracking"))?;
-    let focal = camera.focal.unwrap_or(DEFAULT_FOCAL_PX);
+    let centred = Intrinsics { fx: DEFAULT_FOCAL_PX, fy: DEFAULT_FOCAL_PX, cx: image.width / 2.0, cy: image.height / 2.0 };
+    let intrinsics = camera.camera.map_or(centred, |o| o.apply(image, centred));
     let kind = InputKind::Detections {
         title: reader.title(),
         detections: detections.count(),
@@ -87,12 +88,12 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32) -> Result<(
     let file = Tracks2dFile {
         format: TRACKS2D_FORMAT.into(),
         image,
-        camera: Some(Intrinsics { fx: focal, fy: focal, cx: image.width / 2.0, cy: image.height / 2.0 }),
+        camera: Some(intrinsics),
         fps: None,
         layout: detections.layout,
         frames: tracked.frames,
     };
     let mut tracks = Tracks2d::validate(file, &name, threshold)?;
-    tracks.camera_defaulted = camera.focal.is_none();
+    tracks.camera_defaulted = camera.camera.is_none();
     Ok((tracks, kind))
 }

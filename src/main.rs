@@ -7,6 +7,7 @@ mod input;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
+use potr3d_core::camera::CameraOverride;
 use potr3d_core::formats::write_atomic;
 use potr3d_model::{Config, Lifter};
 use potr3d_runtime::{lift_tracks2d_file, FileLift, LiftOptions, Model, Streamed, TooManyPersons};
@@ -28,9 +29,10 @@ enum Command {
     /// The main job on the shipped default: lift the bundled sample (examples/demo.tracks2d.json)
     /// with the shipped model and write the poses and a render.
     Demo {
-        /// The model (default: the shipped one).
-        #[arg(long, default_value = "models/potr3d.onnx")]
-        model: PathBuf,
+        /// The model [default: the shipped one, built into this binary and written to the
+        /// output folder].
+        #[arg(long)]
+        model: Option<PathBuf>,
         /// The output folder.
         #[arg(long, default_value = "out")]
         out: PathBuf,
@@ -187,8 +189,15 @@ struct LiftArgs {
     image_size: Option<potr3d_core::ImageSize>,
     /// Focal length in pixels (default: the input's camera, else 1500 px as the paper used for
     /// in-the-wild video).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["camera", "fov"])]
     focal: Option<f32>,
+    /// The whole calibration, fx,fy,cx,cy in pixels (replaces the input's camera).
+    #[arg(long, value_parser = potr3d_core::camera::parse_intrinsics, conflicts_with = "fov")]
+    camera: Option<potr3d_core::Intrinsics>,
+    /// Horizontal field of view in degrees (fx = fy = width / 2 / tan(fov / 2)), for a camera
+    /// known by its lens rather than its calibration.
+    #[arg(long)]
+    fov: Option<f32>,
     /// When a clip holds more persons than the model takes (default: refuse for tracks2d
     /// input, keep-most-confident for COCO input).
     #[arg(long, value_enum)]
@@ -267,7 +276,17 @@ fn tune_allocator() {
     }
 }
 
+/// Rust ignores SIGPIPE, so `println!` panics once a reader of stdout has gone (`potr3d describe
+/// m.onnx | head -1`); with the default action the process ends quietly, as Unix tools do.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() {
+    default_sigpipe();
     tune_allocator();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -331,6 +350,11 @@ fn lift(a: LiftArgs) -> Result<()> {
             bail!("--focal must be a positive number of pixels, found {f}");
         }
     }
+    if let Some(f) = a.fov {
+        if !(f > 1.0 && f < 179.0) {
+            bail!("--fov must be a horizontal field of view in degrees, between 1 and 179, found {f}");
+        }
+    }
     let model = Model::load(&a.model)?;
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
@@ -341,7 +365,7 @@ fn lift(a: LiftArgs) -> Result<()> {
             Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
         }
     }
-    let flags = input::CameraFlags { image_size: a.image_size, focal: a.focal };
+    let flags = input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
     let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold)?;
     if let Some(p) = &a.tracks_out {
         let json = serde_json::to_vec(&tracks.to_file())?;
@@ -380,10 +404,26 @@ fn lift(a: LiftArgs) -> Result<()> {
         let n = potr3d_render::lift::render(&tracks, &poses, r, model.info().mask_threshold)?;
         println!("rendered {n} frames to {}", r.display());
     }
-    if tracks.camera_defaulted {
-        println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
-    }
+    print_camera(&tracks.camera, tracks.camera_defaulted, camera_override(&a));
     Ok(())
+}
+
+/// --focal, --camera or --fov (clap lets through at most one).
+fn camera_override(a: &LiftArgs) -> Option<CameraOverride> {
+    a.focal.map(CameraOverride::Focal).or(a.camera.map(CameraOverride::Intrinsics)).or(a.fov.map(CameraOverride::HorizontalFov))
+}
+
+/// Says which camera the poses were lifted with, and where it came from.
+fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<CameraOverride>) {
+    let from = match (defaulted, given) {
+        (true, _) => {
+            println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
+            "assumed".to_string()
+        }
+        (false, Some(o)) => format!("from {}", o.flag()),
+        (false, None) => "from the input".to_string(),
+    };
+    println!("camera: fx {:.1}, fy {:.1}, cx {:.1}, cy {:.1} px ({from})", k.fx, k.fy, k.cx, k.cy);
 }
 
 /// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a
@@ -393,7 +433,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         input: &a.input,
         out: &a.out,
         tracks_out: a.tracks_out.as_deref(),
-        focal: a.focal,
+        camera: camera_override(a),
         opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.map_or(TooManyPersons::Refuse, Into::into) },
     };
     let bar =
@@ -403,9 +443,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
     let done = done?;
     if let Streamed::Done(s) = &done {
         println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), s.frames, s.person_frames, model.info().name);
-        if s.camera_defaulted {
-            println!("note: the input has no camera; assumed focal {} px at the image centre", potr3d_core::camera::DEFAULT_FOCAL_PX);
-        }
+        print_camera(&s.camera, s.camera_defaulted, camera_override(a));
     }
     Ok(done)
 }
@@ -550,17 +588,30 @@ fn eval(
     Ok(())
 }
 
-fn demo(model: PathBuf, out: PathBuf) -> Result<()> {
-    let input = PathBuf::from("examples/demo.tracks2d.json");
-    if !input.exists() {
-        bail!("{}: the bundled sample is missing (run from the repository root)", input.display());
-    }
+/// The demo's sample and the shipped model, built into the binary so that `potr3d demo` runs
+/// in any folder after `cargo install`.
+const DEMO_SAMPLE: &[u8] = include_bytes!("../examples/demo.tracks2d.json");
+const SHIPPED_MODEL: &[u8] = include_bytes!("../models/potr3d.onnx");
+
+fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("{}: cannot create", out.display()))?;
+    let input = out.join("demo.tracks2d.json");
+    write_atomic(&input, DEMO_SAMPLE).with_context(|| format!("{}: cannot write", input.display()))?;
+    let model = match model {
+        Some(m) => m,
+        None => {
+            let m = out.join("potr3d.onnx");
+            write_atomic(&m, SHIPPED_MODEL).with_context(|| format!("{}: cannot write", m.display()))?;
+            m
+        }
+    };
     lift(LiftArgs {
         input,
         model,
         image_size: None,
         focal: None,
+        camera: None,
+        fov: None,
         too_many: None,
         out: out.join("demo.poses3d.json"),
         overlap: None,

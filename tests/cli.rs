@@ -259,3 +259,53 @@ fn the_shipped_model_shows_no_seam_jump_between_clips() {
     assert!(seam_max <= inner_max, "a seam jumps {seam_max} m, more than the model's own motion inside clips ({inner_max} m)");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn demo_runs_in_any_folder_from_what_the_binary_holds() {
+    // A folder with no repository around it: the sample and the model come from the binary.
+    let dir = common::scratch("demo-anywhere");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_potr3d")).args(["demo", "--out", "d"]).current_dir(&dir).output().unwrap();
+    let text = ok(&out);
+    assert!(text.contains("wrote d/demo.poses3d.json (150 frames, 450 person-frames"), "{text}");
+    for f in ["demo.tracks2d.json", "potr3d.onnx", "demo.poses3d.json", "demo.gif"] {
+        assert!(dir.join("d").join(f).is_file(), "{f} missing");
+    }
+    // The model it wrote is the shipped one, byte for byte.
+    let shipped = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx")).unwrap();
+    assert!(std::fs::read(dir.join("d/potr3d.onnx")).unwrap() == shipped);
+    // Negative control: a --model that does not exist is refused, not replaced by the built-in.
+    let missing = std::process::Command::new(env!("CARGO_BIN_EXE_potr3d"))
+        .args(["demo", "--out", "d2", "--model", "nowhere.onnx"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("nowhere.onnx: model not found"), "{missing:?}");
+}
+
+#[test]
+fn a_closed_pipe_ends_describe_quietly() {
+    use std::process::{Command, Stdio};
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx");
+    // `potr3d describe m.onnx | head -0`: the reader is gone before the first line.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_potr3d"))
+        .arg("describe")
+        .arg(&model)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    use std::os::unix::process::ExitStatusExt;
+    assert!(out.status.success() || out.status.signal() == Some(libc_sigpipe()), "{:?} {err}", out.status);
+    // Negative control: with the reader there, describe prints the model's name.
+    assert!(ok(&potr3d(&["describe", model.to_str().unwrap()])).contains("\"name\""));
+}
+
+/// SIGPIPE's number on Linux and the BSDs.
+fn libc_sigpipe() -> i32 {
+    13
+}

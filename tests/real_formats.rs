@@ -71,3 +71,39 @@ fn alphapose_real_file_lifts_every_frame() {
     assert!(text.contains("keypoint scores above 1 were read as 1"), "{text}");
     assert_eq!((frames, people), (301, 301));
 }
+
+/// Lifts the AlphaPose fixture with `camera_flags` and returns (output text, the camera the
+/// output file records).
+fn lift_with_camera(camera_flags: &[&str], name: &str) -> (String, serde_json::Value) {
+    let out = scratch(name).join("poses.json");
+    let mut args: Vec<String> =
+        vec!["lift".into(), repo(ALPHAPOSE_FIXTURE).to_str().unwrap().into(), "--image-size".into(), "854x480".into()];
+    args.extend(camera_flags.iter().map(|s| s.to_string()));
+    args.extend(["--out".into(), out.to_str().unwrap().to_string()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let text = ok(&potr3d(&args));
+    let poses: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    (text, poses["camera"].clone())
+}
+
+#[test]
+fn a_calibrated_camera_or_a_field_of_view_can_be_given_and_is_reported() {
+    let (text, cam) = lift_with_camera(&["--camera", "610,620,420,250"], "camera-flag");
+    assert!(text.contains("camera: fx 610.0, fy 620.0, cx 420.0, cy 250.0 px (from --camera)"), "{text}");
+    assert_eq!(
+        (cam["fx"].as_f64(), cam["fy"].as_f64(), cam["cx"].as_f64(), cam["cy"].as_f64()),
+        (Some(610.0), Some(620.0), Some(420.0), Some(250.0))
+    );
+    // 90 degrees across 854 px: f = 427 / tan(45 deg) = 427 px, principal point at the centre.
+    let (text, cam) = lift_with_camera(&["--fov", "90"], "fov-flag");
+    assert!(text.contains("camera: fx 427.0, fy 427.0, cx 427.0, cy 240.0 px (from --fov)"), "{text}");
+    assert!((cam["fx"].as_f64().unwrap() - 427.0).abs() < 1e-3, "{cam}");
+    let (text, _) = lift_with_camera(&[], "no-camera-flag");
+    assert!(text.contains("note: the input has no camera; assumed focal 1500 px") && text.contains("camera: fx 1500.0"), "{text}");
+    // Negative controls: two camera flags at once, and a field of view of 0, are refused.
+    let both = potr3d(&["lift", "x.json", "--fov", "60", "--focal", "900", "--out", "y.json"]);
+    assert_eq!(both.status.code(), Some(2), "{}", String::from_utf8_lossy(&both.stderr));
+    let zero = potr3d(&["lift", repo(ALPHAPOSE_FIXTURE).to_str().unwrap(), "--image-size", "854x480", "--fov", "0", "--out", "y.json"]);
+    assert_eq!(zero.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--fov must be a horizontal field of view in degrees"), "{zero:?}");
+}

@@ -43,6 +43,54 @@ impl Intrinsics {
     }
 }
 
+/// A camera given by the user, replacing the input's (or filling in one the input lacks).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CameraOverride {
+    /// One focal length in pixels (fx = fy); the principal point stays the input's.
+    Focal(f32),
+    /// The whole calibration, in pixels.
+    Intrinsics(Intrinsics),
+    /// The horizontal field of view in degrees: fx = fy = (width / 2) / tan(fov / 2); the
+    /// principal point stays the input's.
+    HorizontalFov(f32),
+}
+
+impl CameraOverride {
+    /// The camera of an input of `image` size whose own camera is `current`.
+    pub fn apply(&self, image: ImageSize, current: Intrinsics) -> Intrinsics {
+        match *self {
+            CameraOverride::Focal(f) => Intrinsics { fx: f, fy: f, ..current },
+            CameraOverride::Intrinsics(k) => k,
+            CameraOverride::HorizontalFov(deg) => {
+                let f = 0.5 * image.width / (0.5 * deg.to_radians()).tan();
+                Intrinsics { fx: f, fy: f, ..current }
+            }
+        }
+    }
+
+    /// What the user gave, for messages ("--focal", "--camera", "--fov").
+    pub fn flag(&self) -> &'static str {
+        match self {
+            CameraOverride::Focal(_) => "--focal",
+            CameraOverride::Intrinsics(_) => "--camera",
+            CameraOverride::HorizontalFov(_) => "--fov",
+        }
+    }
+}
+
+/// Parses "fx,fy,cx,cy" in pixels (focal lengths positive, all finite).
+pub fn parse_intrinsics(s: &str) -> Result<Intrinsics, String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected fx,fy,cx,cy in pixels, found \"{s}\""))?;
+    match v[..] {
+        [fx, fy, cx, cy] if v.iter().all(|x| x.is_finite()) && fx > 0.0 && fy > 0.0 => Ok(Intrinsics { fx, fy, cx, cy }),
+        _ => Err(format!("expected fx,fy,cx,cy in pixels (four finite numbers, focal lengths positive), found \"{s}\"")),
+    }
+}
+
 /// Pixel to screen coordinates.
 pub fn pixel_to_screen(uv: [f32; 2], image: ImageSize) -> [f32; 2] {
     let s = 2.0 / image.width;
@@ -101,5 +149,25 @@ mod tests {
         assert_eq!(pixel_to_screen([1000.0, 500.0], image), [1.0, 0.5]);
         let back = screen_to_pixel([1.0, 0.5], image);
         assert!((back[0] - 1000.0).abs() < 1e-3 && (back[1] - 500.0).abs() < 1e-3, "{back:?}");
+    }
+
+    #[test]
+    fn camera_overrides_replace_what_they_name() {
+        let image = ImageSize { width: 1000.0, height: 500.0 };
+        let file = Intrinsics { fx: 800.0, fy: 810.0, cx: 480.0, cy: 260.0 };
+        assert_eq!(CameraOverride::Focal(600.0).apply(image, file), Intrinsics { fx: 600.0, fy: 600.0, cx: 480.0, cy: 260.0 });
+        let k = Intrinsics { fx: 1.0, fy: 2.0, cx: 3.0, cy: 4.0 };
+        assert_eq!(CameraOverride::Intrinsics(k).apply(image, file), k);
+        // 90 degrees across a 1000 px image: f = 500 / tan(45 deg) = 500 px.
+        let fov = CameraOverride::HorizontalFov(90.0).apply(image, file);
+        assert!((fov.fx - 500.0).abs() < 1e-3 && fov.fx == fov.fy && (fov.cx, fov.cy) == (480.0, 260.0), "{fov:?}");
+    }
+
+    #[test]
+    fn intrinsics_parse_and_bad_ones_are_refused() {
+        assert_eq!(parse_intrinsics("1400, 1450,950,530.5"), Ok(Intrinsics { fx: 1400.0, fy: 1450.0, cx: 950.0, cy: 530.5 }));
+        for bad in ["1400,1450,950", "1400,1450,950,530,1", "0,1450,950,530", "a,b,c,d", "1400,inf,950,530", ""] {
+            assert!(parse_intrinsics(bad).is_err(), "{bad}");
+        }
     }
 }

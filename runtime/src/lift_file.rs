@@ -3,6 +3,7 @@
 //! the outputs appear (renamed into place) only once everything succeeded.
 
 use crate::{LiftOptions, LiftStream, Model, RuntimeError};
+use potr3d_core::camera::{CameraOverride, Intrinsics};
 use potr3d_core::formats::{
     stream_tracks2d, AtomicFile, FormatError, Frame2d, Frame3d, JsonFramesWriter, Person2d, StreamError, TrackedFrame, Tracks2dFile,
     Tracks2dHeader, Tracks2dSink, TRACKS2D_FORMAT,
@@ -16,8 +17,8 @@ pub struct FileLift<'a> {
     pub out: &'a Path,
     /// Also copy the input (body15, the camera made explicit) here.
     pub tracks_out: Option<&'a Path>,
-    /// Replaces the file's focal length (fx and fy).
-    pub focal: Option<f32>,
+    /// Replaces the file's camera (or part of it).
+    pub camera: Option<CameraOverride>,
     pub opts: LiftOptions,
 }
 
@@ -25,7 +26,9 @@ pub struct FileLift<'a> {
 pub struct FileLiftSummary {
     pub frames: usize,
     pub person_frames: usize,
-    /// The input had no camera: the default one was assumed.
+    /// The camera the poses were lifted with.
+    pub camera: Intrinsics,
+    /// The input had no camera and none was given: the default one was assumed.
     pub camera_defaulted: bool,
 }
 
@@ -103,6 +106,7 @@ pub fn lift_tracks2d_file(model: &Model, job: &FileLift, on_frame: &mut dyn FnMu
     Ok(Streamed::Done(FileLiftSummary {
         frames,
         person_frames: sink.person_frames,
+        camera: sink.header.map(|h| h.camera).expect("a valid file has a header"),
         camera_defaulted: sink.header.is_some_and(|h| h.camera_defaulted),
     }))
 }
@@ -143,9 +147,8 @@ impl Tracks2dSink for Sink<'_, '_> {
 
     fn header(&mut self, h: &Tracks2dHeader) -> Result<(), Self::Error> {
         let mut h = *h;
-        if let Some(f) = self.job.focal {
-            h.camera.fx = f;
-            h.camera.fy = f;
+        if let Some(o) = self.job.camera {
+            h.camera = o.apply(h.image, h.camera);
             h.camera_defaulted = false;
         }
         self.header = Some(h);
