@@ -198,10 +198,9 @@ struct LiftArgs {
     /// known by its lens rather than its calibration.
     #[arg(long)]
     fov: Option<f32>,
-    /// When a clip holds more persons than the model takes (default: refuse for tracks2d
-    /// input, keep-most-confident for COCO input).
-    #[arg(long, value_enum)]
-    too_many: Option<TooManyArg>,
+    /// When a clip holds more persons than the model takes.
+    #[arg(long, value_enum, default_value = "group")]
+    too_many: TooManyArg,
     /// Output poses, potr3d.poses3d.v1 JSON.
     #[arg(long)]
     out: PathBuf,
@@ -244,6 +243,8 @@ enum InitArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum TooManyArg {
+    /// Lift everyone, in groups of at most N_max persons, nearby persons together.
+    Group,
     /// Refuse the input, naming the frames and ids.
     Refuse,
     /// Keep the N_max most confident persons of each clip.
@@ -253,6 +254,7 @@ enum TooManyArg {
 impl From<TooManyArg> for TooManyPersons {
     fn from(t: TooManyArg) -> Self {
         match t {
+            TooManyArg::Group => TooManyPersons::Group,
             TooManyArg::Refuse => TooManyPersons::Refuse,
             TooManyArg::KeepMostConfident => TooManyPersons::KeepMostConfident,
         }
@@ -371,11 +373,7 @@ fn lift(a: LiftArgs) -> Result<()> {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
     }
-    let too_many = match (a.too_many, &kind) {
-        (Some(t), _) => t.into(),
-        (None, input::InputKind::Tracks2d) => TooManyPersons::Refuse,
-        (None, _) => TooManyPersons::KeepMostConfident,
-    };
+    let too_many = a.too_many.into();
     if let input::InputKind::Detections { title, detections, tracked, tracks, skipped_categories, skipped_empty, clamped_scores } = &kind {
         println!(
             "{title}: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
@@ -400,6 +398,10 @@ fn lift(a: LiftArgs) -> Result<()> {
     write_atomic(&a.out, &json).with_context(|| format!("{}: cannot write", a.out.display()))?;
     let people: usize = poses.frames.iter().map(|f| f.people.len()).sum();
     println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), poses.frames.len(), people, poses.model.name);
+    let thr = model.info().mask_threshold;
+    let people_in: usize =
+        tracks.frames.iter().map(|f| f.people.iter().filter(|p| potr3d_core::clip::has_valid_keypoint(&p.keypoints, thr)).count()).sum();
+    println!("person-frames: {people_in} in the input (with a keypoint above the threshold), {people} lifted");
     if let Some(r) = &a.render {
         let n = potr3d_render::lift::render(&tracks, &poses, r, model.info().mask_threshold)?;
         println!("rendered {n} frames to {}", r.display());
@@ -434,7 +436,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         out: &a.out,
         tracks_out: a.tracks_out.as_deref(),
         camera: camera_override(a),
-        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.map_or(TooManyPersons::Refuse, Into::into) },
+        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.into() },
     };
     let bar =
         ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
@@ -443,6 +445,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
     let done = done?;
     if let Streamed::Done(s) = &done {
         println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), s.frames, s.person_frames, model.info().name);
+        println!("person-frames: {} in the input (with a keypoint above the threshold), {} lifted", s.person_frames_in, s.person_frames);
         print_camera(&s.camera, s.camera_defaulted, camera_override(a));
     }
     Ok(done)
@@ -612,7 +615,7 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         focal: None,
         camera: None,
         fov: None,
-        too_many: None,
+        too_many: TooManyArg::Group,
         out: out.join("demo.poses3d.json"),
         overlap: None,
         tracks_out: None,

@@ -86,10 +86,11 @@ fn bad_inputs_give_clear_errors_and_keep_existing_outputs() {
     let broken = dir.join("broken.json");
     std::fs::write(&broken, b"{\"format\": \"potr3d.tracks2d.v1\", \"image\": {").unwrap();
     fails_with(&potr3d(&["lift", p(&broken), "--model", p(&model), "--out", p(&out_path)]), "broken.json: line 1");
-    // Four people at once: more than the default model's N_max of 3.
+    // Four people at once: more than the default model's N_max of 3, refused when asked to be
+    // (the default lifts them in groups, `everyone_in_a_crowd_is_lifted_in_groups`).
     let crowd = dir.join("crowd.json");
     ok(&potr3d(&["sample", "--out", p(&crowd), "--frames", "10", "--people", "4"]));
-    fails_with(&potr3d(&["lift", p(&crowd), "--model", p(&model), "--out", p(&out_path)]), "hold 4 persons");
+    fails_with(&potr3d(&["lift", p(&crowd), "--model", p(&model), "--out", p(&out_path), "--too-many", "refuse"]), "hold 4 persons");
     // A model file that is not a model.
     fails_with(&potr3d(&["lift", p(&crowd), "--model", p(&broken), "--out", p(&out_path)]), "not a valid ONNX file");
     let truncated = dir.join("truncated.onnx");
@@ -308,4 +309,35 @@ fn a_closed_pipe_ends_describe_quietly() {
 /// SIGPIPE's number on Linux and the BSDs.
 fn libc_sigpipe() -> i32 {
     13
+}
+
+#[test]
+fn everyone_in_a_crowd_is_lifted_in_groups() {
+    // Twelve people in every frame against the shipped model's N_max of 3.
+    let dir = common::scratch("crowd12");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx");
+    let p = |x: &Path| x.to_str().unwrap().to_string();
+    for coco in [false, true] {
+        let input = dir.join(if coco { "crowd.coco.json" } else { "crowd.json" });
+        let mut args =
+            vec!["sample".to_string(), "--out".into(), p(&input), "--frames".into(), "60".into(), "--people".into(), "12".into()];
+        if coco {
+            args.push("--coco".into());
+        }
+        ok(&potr3d(&args.iter().map(String::as_str).collect::<Vec<_>>()));
+        let out = dir.join("poses.json");
+        let mut lift = vec!["lift".to_string(), p(&input), "--model".into(), p(&model), "--out".into(), p(&out)];
+        if coco {
+            lift.extend(["--image-size".into(), "1280x720".into()]);
+        }
+        let text = ok(&potr3d(&lift.iter().map(String::as_str).collect::<Vec<_>>()));
+        assert!(text.contains("person-frames: 720 in the input (with a keypoint above the threshold), 720 lifted"), "{text}");
+        let poses: Poses3dFile = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        assert_eq!(poses.frames.len(), 60);
+        assert!(poses.frames.iter().all(|f| f.people.len() == 12), "coco {coco}");
+        // Negative control: keeping the most confident drops nine of the twelve.
+        lift.extend(["--too-many".into(), "keep-most-confident".into()]);
+        let text = ok(&potr3d(&lift.iter().map(String::as_str).collect::<Vec<_>>()));
+        assert!(!text.contains("720 lifted"), "{text}");
+    }
 }

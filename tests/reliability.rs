@@ -198,11 +198,19 @@ fn lift_more_persons_than_n_max() {
     let p = dir.join("crowd.json");
     ok(&potr3d(&["sample", "--out", s(&p), "--frames", "6", "--people", "3"]));
     let crowd = std::fs::read(&p).unwrap();
-    let e = lift_refuses("crowd", "crowd.json", &crowd, &[], 1, "frames 0 to 4 hold 3 persons (ids [1, 2, 3]); the model takes at most 2");
+    let e = lift_refuses(
+        "crowd",
+        "crowd.json",
+        &crowd,
+        &["--too-many", "refuse"],
+        1,
+        "frames 0 to 4 hold 3 persons (ids [1, 2, 3]); the model takes at most 2",
+    );
     assert!(!e.contains("panicked"));
-    // Control: keeping the most confident lifts it.
+    // Controls: keeping the most confident lifts it, and so does the default (groups).
     let out = dir.join("poses.json");
     ok(&potr3d(&["lift", s(&p), "--model", s(&model().0), "--out", s(&out), "--too-many", "keep-most-confident"]));
+    ok(&potr3d(&["lift", s(&p), "--model", s(&model().0), "--out", s(&out)]));
     std::fs::remove_dir_all(&dir).ok();
 }
 

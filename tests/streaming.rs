@@ -269,8 +269,9 @@ fn crowds_keep_the_most_confident_or_are_refused_alike() {
     check(m, &file, &opts(Some(9), TooManyPersons::Refuse), "overlap T_max");
 }
 
+/// The error of lifting `t` with crowds refused (the default lifts them in groups).
 fn model_error(m: &Model, t: &Tracks2d) -> String {
-    m.lift(t, &LiftOptions::default(), &mut |_, _| {}).unwrap_err().to_string()
+    m.lift(t, &LiftOptions { too_many: TooManyPersons::Refuse, ..Default::default() }, &mut |_, _| {}).unwrap_err().to_string()
 }
 
 #[test]
@@ -417,10 +418,12 @@ fn the_cli_reports_errors_in_the_whole_file_order() {
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("bad.json: frames[79] (frame 79) people[0] (id 1) keypoints[2]: score must be in [0, 1], found 1.5"), "{err}");
     assert!(!tracks_out.exists());
-    // The crowd alone: the lift's error, and --tracks-out is written as before streaming.
+    // The crowd alone, refused when asked to be: the lift's error, and --tracks-out is written
+    // as before streaming.
     let crowd = dir.join("crowd.json");
     std::fs::write(&crowd, serde_json::to_vec(&file).unwrap()).unwrap();
-    let o = potr3d(&["lift", s(&crowd), "--model", s(model_path), "--out", s(&out), "--tracks-out", s(&tracks_out)]);
+    let o =
+        potr3d(&["lift", s(&crowd), "--model", s(model_path), "--out", s(&out), "--tracks-out", s(&tracks_out), "--too-many", "refuse"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(err.contains("crowd.json: frames 0 to 8 hold 4 persons (ids [1, 2, 3, 4]); the model takes at most 3"), "{err}");

@@ -241,9 +241,97 @@ pub fn has_valid_keypoint(keypoints: &[Keypoint2], threshold: f32) -> bool {
     keypoints.iter().any(|k| k.score >= threshold)
 }
 
+/// The 2D centre (mean of the keypoints at or above `threshold`, pixels) of each of `ids` over
+/// the frames of a clip; `None` for a person with no valid keypoint there.
+pub fn person_centres(slots: &[Option<&TrackedFrame>], ids: &[i64], threshold: f32) -> Vec<Option<[f32; 2]>> {
+    let mut sums = vec![([0f64; 2], 0usize); ids.len()];
+    for p in slots.iter().flatten().flat_map(|f| f.people.iter()) {
+        let Ok(i) = ids.binary_search(&p.id) else { continue };
+        for kp in p.keypoints.iter().filter(|k| k.score >= threshold) {
+            sums[i].0[0] += kp.x as f64;
+            sums[i].0[1] += kp.y as f64;
+            sums[i].1 += 1;
+        }
+    }
+    sums.iter().map(|&(s, n)| (n > 0).then(|| [(s[0] / n as f64) as f32, (s[1] / n as f64) as f32])).collect()
+}
+
+/// Splits persons into groups of at most `n_max`, nearby persons together: single linkage on
+/// the distance between their centres with the group size capped (the closest pair not yet in
+/// one group is joined first when the joined group fits). Persons without a centre stay alone.
+/// Deterministic: ties go to the smaller ids. Groups come back sorted by their smallest id, each
+/// sorted; every person is in exactly one.
+pub fn group_nearby(ids: &[i64], centres: &[Option<[f32; 2]>], n_max: usize) -> Vec<Vec<i64>> {
+    assert_eq!(ids.len(), centres.len());
+    let n = ids.len();
+    let mut pairs: Vec<(f32, usize, usize)> = Vec::with_capacity(n * n.saturating_sub(1) / 2);
+    for a in 0..n {
+        for b in a + 1..n {
+            if let (Some(p), Some(q)) = (centres[a], centres[b]) {
+                pairs.push((((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt(), a, b));
+            }
+        }
+    }
+    pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then((ids[x.1], ids[x.2]).cmp(&(ids[y.1], ids[y.2]))));
+    // Union-find with the group sizes at the roots.
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut size = vec![1usize; n];
+    fn root(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for (_, a, b) in pairs {
+        let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+        if ra != rb && size[ra] + size[rb] <= n_max.max(1) {
+            let (big, small) = if size[ra] >= size[rb] { (ra, rb) } else { (rb, ra) };
+            parent[small] = big;
+            size[big] += size[small];
+        }
+    }
+    let mut groups: std::collections::BTreeMap<usize, Vec<i64>> = Default::default();
+    for i in 0..n {
+        let r = root(&mut parent, i);
+        groups.entry(r).or_default().push(ids[i]);
+    }
+    let mut out: Vec<Vec<i64>> = groups
+        .into_values()
+        .map(|mut g| {
+            g.sort_unstable();
+            g
+        })
+        .collect();
+    out.sort();
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn nearby_persons_are_grouped_and_groups_fit() {
+        // Two clusters of three (around x = 100 and x = 1000) and one person far away.
+        let ids = [1, 2, 3, 4, 5, 6, 7];
+        let c = |x: f32| Some([x, 300.0]);
+        let centres = [c(100.0), c(1000.0), c(120.0), c(1010.0), c(90.0), c(1030.0), c(3000.0)];
+        let groups = group_nearby(&ids, &centres, 3);
+        assert_eq!(groups, vec![vec![1, 3, 5], vec![2, 4, 6], vec![7]]);
+        // Every person once, no group above the cap, for any cap.
+        for cap in 1..=7 {
+            let g = group_nearby(&ids, &centres, cap);
+            let mut all: Vec<i64> = g.iter().flatten().copied().collect();
+            all.sort_unstable();
+            assert_eq!(all, ids, "cap {cap}");
+            assert!(g.iter().all(|g| !g.is_empty() && g.len() <= cap), "cap {cap}: {g:?}");
+        }
+        // Negative control: with room for all, the far one joins too (the check above can fail).
+        assert_eq!(group_nearby(&ids, &centres, 7), vec![ids.to_vec()]);
+        // Persons without a centre stay alone.
+        assert_eq!(group_nearby(&[1, 2], &[None, c(5.0)], 3), vec![vec![1], vec![2]]);
+    }
     use crate::formats::TrackedPerson;
 
     #[test]

@@ -9,7 +9,10 @@
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
 use potr3d_core::camera::{ImageSize, Intrinsics};
-use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, ClipPlanner, ClipWindow, DenseClip, Timeline};
+use potr3d_core::clip::{
+    blend_weight, check_clip_size, group_nearby, has_valid_keypoint, person_centres, plan_clips, ClipPlanner, ClipWindow, DenseClip,
+    Timeline,
+};
 use potr3d_core::formats::{
     CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, TrackedFrame, Tracks2d, Tracks2dHeader, MAX_FRAMES, POSES3D_AXES,
     POSES3D_FORMAT, POSES3D_UNITS,
@@ -27,8 +30,12 @@ pub struct LiftOptions {
 /// The rule for clips with more persons than the model takes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum TooManyPersons {
-    /// Refuse the input, naming the frames and ids (the default for already-tracked input).
+    /// Lift everyone: the clip's persons are split into groups of at most N_max, nearby persons
+    /// together (`potr3d_core::clip::group_nearby`, so that the persons who interact see each
+    /// other), and each group is run as a clip of its own.
     #[default]
+    Group,
+    /// Refuse the input, naming the frames and ids.
     Refuse,
     /// Keep the N_max persons with the largest sum of keypoint confidences in the clip (ties:
     /// the smaller id); the others get no output in that clip.
@@ -254,6 +261,17 @@ impl<'m> LiftStream<'m> {
             return Err(self.too_many_error(w, &ids));
         }
         check_clip_size(w.len, ids.len(), k).map_err(RuntimeError::Input)?;
+        if ids.len() > info.n_max && self.too_many == TooManyPersons::Group {
+            let groups = group_nearby(&ids, &person_centres(&window, &ids, thr), info.n_max);
+            let clips: Vec<DenseClip> =
+                groups.iter().map(|g| DenseClip::pack_slots(&window, k, thr, &|id| g.binary_search(&id).is_ok())).collect();
+            drop(window);
+            for c in &clips {
+                self.run_packed(w, c)?;
+            }
+            self.clips += 1;
+            return Ok(());
+        }
         let mut clip = DenseClip::pack_slots(&window, k, thr, &|_| true);
         if clip.n > info.n_max && self.too_many == TooManyPersons::KeepMostConfident {
             let mut totals: Vec<(f32, i64)> = clip
@@ -275,35 +293,45 @@ impl<'m> LiftStream<'m> {
             return Err(self.too_many_error(w, &clip.ids));
         }
         drop(window);
-        if clip.n > 0 {
-            let batch = InputBatch::from_clip(&clip, &self.camera, self.image);
-            let joints = model.run(&batch)?.joints_cam;
-            for tt in 0..clip.t {
-                let ti = w.start + tt;
-                let Slot { frame, acc } = &mut self.slots[ti - self.base];
-                let Some(f) = frame else { continue };
-                let weight = blend_weight(w, ti, self.overlap);
-                for p in &f.people {
-                    if !has_valid_keypoint(&p.keypoints, thr) {
-                        continue;
-                    }
-                    let Ok(slot) = clip.ids.binary_search(&p.id) else { continue }; // not kept in this clip
-                    let base = (tt * clip.n + slot) * k * 3;
-                    let e = match acc.iter().position(|e| e.0 == p.id) {
-                        Some(i) => &mut acc[i],
-                        None => {
-                            acc.push((p.id, vec![0.0; k * 3], 0.0));
-                            acc.last_mut().expect("just pushed")
-                        }
-                    };
-                    for (s, v) in e.1.iter_mut().zip(&joints[base..base + k * 3]) {
-                        *s += weight * v;
-                    }
-                    e.2 += weight;
+        self.run_packed(w, &clip)?;
+        self.clips += 1;
+        Ok(())
+    }
+
+    /// Runs the packed persons `clip` of window `w` and adds their weighted output to the sums
+    /// of `w`'s slots.
+    fn run_packed(&mut self, w: ClipWindow, clip: &DenseClip) -> Result<(), RuntimeError> {
+        if clip.n == 0 {
+            return Ok(());
+        }
+        let model = self.model;
+        let (k, thr) = (model.info.joints.len(), model.info.mask_threshold);
+        let batch = InputBatch::from_clip(clip, &self.camera, self.image);
+        let joints = model.run(&batch)?.joints_cam;
+        for tt in 0..clip.t {
+            let ti = w.start + tt;
+            let Slot { frame, acc } = &mut self.slots[ti - self.base];
+            let Some(f) = frame else { continue };
+            let weight = blend_weight(w, ti, self.overlap);
+            for p in &f.people {
+                if !has_valid_keypoint(&p.keypoints, thr) {
+                    continue;
                 }
+                let Ok(slot) = clip.ids.binary_search(&p.id) else { continue }; // not in this clip (or group)
+                let base = (tt * clip.n + slot) * k * 3;
+                let e = match acc.iter().position(|e| e.0 == p.id) {
+                    Some(i) => &mut acc[i],
+                    None => {
+                        acc.push((p.id, vec![0.0; k * 3], 0.0));
+                        acc.last_mut().expect("just pushed")
+                    }
+                };
+                for (s, v) in e.1.iter_mut().zip(&joints[base..base + k * 3]) {
+                    *s += weight * v;
+                }
+                e.2 += weight;
             }
         }
-        self.clips += 1;
         Ok(())
     }
 

@@ -25,7 +25,11 @@ pub struct FileLift<'a> {
 #[derive(Debug, Clone, Copy)]
 pub struct FileLiftSummary {
     pub frames: usize,
+    /// Person-frames written.
     pub person_frames: usize,
+    /// Person-frames of the input with at least one keypoint at or above the model's threshold
+    /// (the ones a lift can give an output for).
+    pub person_frames_in: usize,
     /// The camera the poses were lifted with.
     pub camera: Intrinsics,
     /// The input had no camera and none was given: the default one was assumed.
@@ -77,6 +81,7 @@ pub fn lift_tracks2d_file(model: &Model, job: &FileLift, on_frame: &mut dyn FnMu
         poses_error: None,
         tracks_error: None,
         person_frames: 0,
+        person_frames_in: 0,
     };
     let summary = match stream_tracks2d(job.input, model.info().mask_threshold, &mut sink) {
         Ok(s) => s,
@@ -106,6 +111,7 @@ pub fn lift_tracks2d_file(model: &Model, job: &FileLift, on_frame: &mut dyn FnMu
     Ok(Streamed::Done(FileLiftSummary {
         frames,
         person_frames: sink.person_frames,
+        person_frames_in: sink.person_frames_in,
         camera: sink.header.map(|h| h.camera).expect("a valid file has a header"),
         camera_defaulted: sink.header.is_some_and(|h| h.camera_defaulted),
     }))
@@ -126,6 +132,7 @@ struct Sink<'m, 'j> {
     poses_error: Option<FileLiftError>,
     tracks_error: Option<FileLiftError>,
     person_frames: usize,
+    person_frames_in: usize,
 }
 
 impl Sink<'_, '_> {
@@ -182,6 +189,8 @@ impl Tracks2dSink for Sink<'_, '_> {
 
     fn frame(&mut self, f: TrackedFrame) -> Result<(), Self::Error> {
         (self.on_frame)();
+        let thr = self.model.info().mask_threshold;
+        self.person_frames_in += f.people.iter().filter(|p| potr3d_core::clip::has_valid_keypoint(&p.keypoints, thr)).count();
         if let (Some(w), Some(p)) = (&mut self.tracks, self.job.tracks_out) {
             let file_frame = Frame2d {
                 frame: f.frame,
