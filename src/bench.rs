@@ -230,7 +230,7 @@ fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize)
     let (mut track_s, mut lift_s, mut total_s) = (vec![], vec![], vec![]);
     for _ in 0..repeats + 1 {
         let t0 = std::time::Instant::now();
-        let (tracks, _) = input::read_input(&path, &flags, model.info().mask_threshold)?;
+        let (tracks, _) = input::read_input(&path, &flags, model.info().mask_threshold, None)?;
         let t1 = std::time::Instant::now();
         let poses = model.lift(
             &tracks,

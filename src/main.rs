@@ -177,10 +177,13 @@ struct AugmentArgs {
 
 #[derive(Args)]
 struct LiftArgs {
-    /// Input keypoints: potr3d.tracks2d.v1 JSON, or COCO keypoint results (a JSON list of
-    /// {"image_id", "category_id", "keypoints", "score", "bbox"?}), tracked here when they carry
-    /// no "track_id".
+    /// Input keypoints: a potr3d.tracks2d.v1 file, COCO keypoint results, AlphaPose results, or
+    /// an OpenPose output folder (one JSON file per frame); detections are tracked here when they
+    /// carry no ids. The format is told from the content.
     input: PathBuf,
+    /// Read the input as this format instead of telling it from the content.
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
     /// The .onnx model (default: models/potr3d.onnx).
     #[arg(long, default_value = "models/potr3d.onnx")]
     model: PathBuf,
@@ -231,6 +234,36 @@ impl From<ProtocolArg> for potr3d_eval::Protocol {
             ProtocolArg::Val => potr3d_eval::Protocol::Val,
             ProtocolArg::UnseenViews => potr3d_eval::Protocol::UnseenViews,
             ProtocolArg::Holdout => potr3d_eval::Protocol::Holdout,
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum FormatArg {
+    /// potr3d.tracks2d.v1.
+    Tracks2d,
+    /// COCO keypoint results.
+    Coco,
+    /// AlphaPose results (COCO-17, Halpe-26, Halpe-136, COCO-WholeBody).
+    Alphapose,
+    /// An OpenPose folder written with the BODY_25 model.
+    OpenposeBody25,
+    /// An OpenPose folder written with the BODY_25B model.
+    OpenposeBody25b,
+    /// An OpenPose folder written with the COCO (18 points) model.
+    OpenposeCoco18,
+}
+
+impl From<FormatArg> for input::Format {
+    fn from(f: FormatArg) -> Self {
+        use potr3d_core::formats::OpenPoseLayout as L;
+        match f {
+            FormatArg::Tracks2d => input::Format::Reader("tracks2d"),
+            FormatArg::Coco => input::Format::Reader("coco"),
+            FormatArg::Alphapose => input::Format::Reader("alphapose"),
+            FormatArg::OpenposeBody25 => input::Format::OpenPose(L::Body25),
+            FormatArg::OpenposeBody25b => input::Format::OpenPose(L::Body25B),
+            FormatArg::OpenposeCoco18 => input::Format::OpenPose(L::Coco18),
         }
     }
 }
@@ -361,14 +394,15 @@ fn lift(a: LiftArgs) -> Result<()> {
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
-    if a.render.is_none() && !input::is_read_whole(&a.input)? {
+    let forced_whole = a.format.is_some_and(|f| f != FormatArg::Tracks2d);
+    if a.render.is_none() && !forced_whole && !input::is_read_whole(&a.input)? {
         match lift_streaming(&a, &model)? {
             Streamed::Done(_) => return Ok(()),
             Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
         }
     }
     let flags = input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
-    let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold)?;
+    let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold, a.format.map(Into::into))?;
     if let Some(p) = &a.tracks_out {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
@@ -610,6 +644,7 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
     };
     lift(LiftArgs {
         input,
+        format: None,
         model,
         image_size: None,
         focal: None,

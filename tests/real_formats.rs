@@ -107,3 +107,45 @@ fn a_calibrated_camera_or_a_field_of_view_can_be_given_and_is_reported() {
     assert_eq!(zero.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--fov must be a horizontal field of view in degrees"), "{zero:?}");
 }
+
+const OPENPOSE_FIXTURE: &str = "tests/data/openpose-body25b/cam01_json";
+const OPENPOSE_REAL: &str = "../shared/data/real-inputs/openpose-body25b-pose2sim-static/cam01_json";
+
+/// Lifts an OpenPose folder (1088 x 1920 video) with `extra` flags; returns (text, poses).
+fn lift_openpose(dir: &Path, extra: &[&str], name: &str) -> (String, serde_json::Value) {
+    let out = scratch(name).join("poses.json");
+    let mut args = vec!["lift", dir.to_str().unwrap(), "--image-size", "1088x1920", "--out", out.to_str().unwrap()];
+    args.extend(extra);
+    let text = ok(&potr3d(&args));
+    (text, serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap())
+}
+
+#[test]
+fn openpose_body25b_folder_is_read_with_its_layout_told_from_the_content() {
+    let (text, poses) = lift_openpose(&repo(OPENPOSE_FIXTURE), &[], "openpose-fixture");
+    assert!(text.contains("OpenPose folder: 6 files, layout BODY_25B (told from the content"), "{text}");
+    assert!(text.contains("person-frames: 6 in the input (with a keypoint above the threshold), 6 lifted"), "{text}");
+    let frames: Vec<u64> = poses["frames"].as_array().unwrap().iter().map(|f| f["frame"].as_u64().unwrap()).collect();
+    assert_eq!(frames, [0, 1, 2, 3, 4, 5], "frame numbers from the file names");
+    // Negative control: forced to BODY_25, the same files are read as other points, and the
+    // lift differs.
+    let (text, forced) = lift_openpose(&repo(OPENPOSE_FIXTURE), &["--format", "openpose-body25"], "openpose-forced");
+    assert!(text.contains("layout BODY_25 (given)"), "{text}");
+    assert_ne!(poses["frames"], forced["frames"]);
+    // A file is not a folder: the OpenPose format on a file is refused with a clear error.
+    let out = potr3d(&["lift", repo(ALPHAPOSE_FIXTURE).to_str().unwrap(), "--format", "openpose-body25b", "--out", "x.json"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("OpenPose writes a folder of JSON files"), "{out:?}");
+}
+
+#[test]
+fn openpose_real_folder_lifts_every_frame() {
+    let real = repo(OPENPOSE_REAL);
+    if !real.exists() {
+        eprintln!("SKIPPED: {} is not there (it is in ../shared, outside the repository)", real.display());
+        return;
+    }
+    let (text, poses) = lift_openpose(&real, &[], "openpose-real");
+    assert!(text.contains("OpenPose folder: 12 files, layout BODY_25B"), "{text}");
+    assert_eq!(poses["frames"].as_array().unwrap().len(), 12);
+}

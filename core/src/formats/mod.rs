@@ -5,7 +5,8 @@
 //!   `tracks2d`, the checks both its readers make in `tracks2d_check`, the one-pass reader
 //!   (`stream_tracks2d`) in `tracks2d_stream` with its serde visitors in `tracks2d_visit`;
 //! - COCO keypoint results, what 2D pose estimators write: [`coco`]; AlphaPose's results in its
-//!   dialect of them (17 to 136 points, scores above 1, `box`, `idx`): [`alphapose`];
+//!   dialect of them (17 to 136 points, scores above 1, `box`, `idx`): [`alphapose`]; OpenPose
+//!   output folders (one file per frame; BODY_25, BODY_25B, COCO-18): [`openpose`];
 //! - `potr3d.poses3d.v1` (metric 3D joints out): `poses3d`;
 //! - writing outputs: whole files atomically (`atomic`), long ones a frame at a time
 //!   (`frames_writer`).
@@ -24,6 +25,7 @@ pub mod coco;
 mod detections;
 mod error;
 mod frames_writer;
+pub mod openpose;
 mod poses3d;
 mod tracks2d;
 mod tracks2d_check;
@@ -40,6 +42,7 @@ pub use coco::CocoReader;
 pub use detections::{DetectionFrame, Detections, PersonDetection, Skipped};
 pub use error::FormatError;
 pub use frames_writer::JsonFramesWriter;
+pub use openpose::{read_openpose_folder, OpenPoseFolder, OpenPoseLayout};
 pub use poses3d::{CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, POSES3D_AXES, POSES3D_FORMAT, POSES3D_UNITS};
 pub use tracks2d::{
     Frame2d, Person2d, TrackedFrame, TrackedPerson, Tracks2d, Tracks2dFile, Tracks2dHeader, Tracks2dReader, TRACKS2D_FORMAT,
