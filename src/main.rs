@@ -204,7 +204,8 @@ struct LiftArgs {
     /// When a clip holds more persons than the model takes.
     #[arg(long, value_enum, default_value = "group")]
     too_many: TooManyArg,
-    /// Output poses, potr3d.poses3d.v1 JSON.
+    /// Output poses: potr3d.poses3d.v1 JSON, or by its extension `.csv` (one row per joint)
+    /// or `.trc` (OpenSim markers: one file NAME.personID.trc per person).
     #[arg(long)]
     out: PathBuf,
     /// Frames shared by consecutive clips of a long input (default T_max / 3).
@@ -394,7 +395,8 @@ fn lift(a: LiftArgs) -> Result<()> {
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
-    let forced_whole = a.format.is_some_and(|f| f != FormatArg::Tracks2d);
+    // CSV and TRC are written from the whole lift.
+    let forced_whole = a.format.is_some_and(|f| f != FormatArg::Tracks2d) || out_table(&a.out).is_some();
     if a.render.is_none() && !forced_whole && !input::is_read_whole(&a.input)? {
         match lift_streaming(&a, &model)? {
             Streamed::Done(_) => return Ok(()),
@@ -428,10 +430,10 @@ fn lift(a: LiftArgs) -> Result<()> {
         })
         .with_context(|| a.input.display().to_string())?;
     bar.finish_and_clear();
-    let json = serde_json::to_vec(&poses).context("serialising the poses")?;
-    write_atomic(&a.out, &json).with_context(|| format!("{}: cannot write", a.out.display()))?;
+    write_poses(&a.out, &poses)?;
     let people: usize = poses.frames.iter().map(|f| f.people.len()).sum();
-    println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), poses.frames.len(), people, poses.model.name);
+    let what = if out_table(&a.out) == Some("trc") { "lifted".to_string() } else { format!("wrote {}", a.out.display()) };
+    println!("{what} ({} frames, {} person-frames, model {})", poses.frames.len(), people, poses.model.name);
     let thr = model.info().mask_threshold;
     let people_in: usize =
         tracks.frames.iter().map(|f| f.people.iter().filter(|p| potr3d_core::clip::has_valid_keypoint(&p.keypoints, thr)).count()).sum();
@@ -442,6 +444,35 @@ fn lift(a: LiftArgs) -> Result<()> {
     }
     print_camera(&tracks.camera, tracks.camera_defaulted, camera_override(&a));
     Ok(())
+}
+
+/// `csv` or `trc` when `--out` names one of those tables (by its extension).
+fn out_table(out: &std::path::Path) -> Option<&'static str> {
+    match out.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+        "csv" => Some("csv"),
+        "trc" => Some("trc"),
+        _ => None,
+    }
+}
+
+/// Writes the poses to `out` in the format its extension names (JSON otherwise), atomically.
+fn write_poses(out: &std::path::Path, poses: &potr3d_core::formats::Poses3dFile) -> Result<()> {
+    use potr3d_core::formats::poses_tables::{person_ids, to_csv, to_trc};
+    let write = |p: &std::path::Path, bytes: &[u8]| write_atomic(p, bytes).with_context(|| format!("{}: cannot write", p.display()));
+    match out_table(out) {
+        Some("csv") => write(out, to_csv(poses).as_bytes()),
+        Some(_) => {
+            let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("poses");
+            for id in person_ids(poses) {
+                let name = format!("{stem}.person{id}.trc");
+                let path = out.with_file_name(&name);
+                write(&path, to_trc(poses, id, &name).as_bytes())?;
+                println!("wrote {} (person {id}, OpenSim markers, metres, Y up)", path.display());
+            }
+            Ok(())
+        }
+        None => write(out, &serde_json::to_vec(poses).context("serialising the poses")?),
+    }
 }
 
 /// --focal, --camera or --fov (clap lets through at most one).

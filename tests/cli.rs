@@ -341,3 +341,36 @@ fn everyone_in_a_crowd_is_lifted_in_groups() {
         assert!(!text.contains("720 lifted"), "{text}");
     }
 }
+
+#[test]
+fn poses_are_written_as_csv_and_as_opensim_trc_per_person() {
+    let dir = common::scratch("tables");
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx");
+    let input = dir.join("two.json");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    ok(&potr3d(&["sample", "--out", &s(&input), "--frames", "40", "--people", "2"]));
+    let json = dir.join("poses.json");
+    ok(&potr3d(&["lift", &s(&input), "--model", &s(&model), "--out", &s(&json)]));
+    let poses: Poses3dFile = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    // CSV: a header and one row per joint of every person-frame, the JSON's numbers.
+    let csv_path = dir.join("poses.csv");
+    ok(&potr3d(&["lift", &s(&input), "--model", &s(&model), "--out", &s(&csv_path)]));
+    let csv = std::fs::read_to_string(&csv_path).unwrap();
+    let person_frames: usize = poses.frames.iter().map(|f| f.people.len()).sum();
+    assert_eq!(csv.lines().count(), 1 + person_frames * BODY15.joints.len());
+    let p0 = &poses.frames[0].people[0];
+    let row = csv.lines().nth(1).unwrap();
+    assert_eq!(row, format!("0,0.000000,{},pelvis,{:.6},{:.6},{:.6}", p0.id, p0.joints[0][0], p0.joints[0][1], p0.joints[0][2]));
+    // TRC: one file per person, Y up (the negated camera y), every frame a row.
+    ok(&potr3d(&["lift", &s(&input), "--model", &s(&model), "--out", &s(&dir.join("m.trc"))]));
+    for id in [1, 2] {
+        let trc = std::fs::read_to_string(dir.join(format!("m.person{id}.trc"))).unwrap();
+        assert!(trc.starts_with(&format!("PathFileType\t4\t(X/Y/Z)\tm.person{id}.trc")), "{trc}");
+        assert_eq!(trc.lines().count(), 5 + poses.frames.len());
+        let first = poses.frames[0].people.iter().find(|p| p.id == id).unwrap();
+        let cells: Vec<f32> = trc.lines().nth(5).unwrap().split('\t').skip(2).take(3).map(|c| c.parse().unwrap()).collect();
+        assert!((cells[1] + first.joints[0][1]).abs() < 1e-5 && (cells[2] + first.joints[0][2]).abs() < 1e-5, "{cells:?}");
+    }
+    // Negative control: no file for a person who is not there.
+    assert!(!dir.join("m.person3.trc").exists());
+}

@@ -7,7 +7,8 @@
 //! - COCO keypoint results, what 2D pose estimators write: [`coco`]; AlphaPose's results in its
 //!   dialect of them (17 to 136 points, scores above 1, `box`, `idx`): [`alphapose`]; OpenPose
 //!   output folders (one file per frame; BODY_25, BODY_25B, COCO-18): [`openpose`];
-//! - `potr3d.poses3d.v1` (metric 3D joints out): `poses3d`;
+//! - `potr3d.poses3d.v1` (metric 3D joints out): `poses3d`; the same as CSV and as OpenSim TRC
+//!   marker files: [`poses_tables`];
 //! - writing outputs: whole files atomically (`atomic`), long ones a frame at a time
 //!   (`frames_writer`).
 //!
@@ -27,6 +28,7 @@ mod error;
 mod frames_writer;
 pub mod openpose;
 mod poses3d;
+pub mod poses_tables;
 mod tracks2d;
 mod tracks2d_check;
 mod tracks2d_stream;
