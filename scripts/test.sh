@@ -8,6 +8,8 @@ cd "$(dirname "$0")/.."
 cargo fmt --all --check
 cargo clippy --release --locked --workspace --all-targets -- -D warnings
 ./scripts/setup-python.sh
+# A real browser for the HTML viewer test (tests/viewer.rs).
+./scripts/setup-browser.sh
 export POTR3D_PYTHON="$PWD/.venv/bin/python"
 # The wheel's versioned library file (the unversioned name does not exist in the wheel).
 ORT_DYLIB_PATH=$("$POTR3D_PYTHON" -c 'import glob, os, onnxruntime; print(sorted(glob.glob(os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so.1.*")))[0])')

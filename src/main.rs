@@ -37,6 +37,14 @@ enum Command {
         #[arg(long, default_value = "out")]
         out: PathBuf,
     },
+    /// Write a self-contained HTML viewer of lifted poses (orbit, zoom, frame slider; no network).
+    View {
+        /// Poses written by `potr3d lift` (potr3d.poses3d.v1 JSON).
+        poses: PathBuf,
+        /// The .html file to write.
+        #[arg(long, short)]
+        out: PathBuf,
+    },
     /// Print what a model file says about itself.
     Describe {
         /// The .onnx model.
@@ -329,6 +337,7 @@ fn main() {
         Command::Export(a) => export(a),
         Command::Lift(a) => lift(a),
         Command::Describe { model } => describe(model),
+        Command::View { poses, out } => view(poses, out),
         Command::Demo { model, out } => demo(model, out),
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
@@ -514,6 +523,16 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         print_camera(&s.camera, s.camera_defaulted, camera_override(a));
     }
     Ok(done)
+}
+
+fn view(poses: PathBuf, out: PathBuf) -> Result<()> {
+    let p = potr3d_core::formats::Poses3dFile::read(&poses)?;
+    let title = poses.file_name().map_or_else(|| poses.display().to_string(), |n| n.to_string_lossy().to_string());
+    write_atomic(&out, potr3d_render::viewer::viewer_html(&p, &title).as_bytes())
+        .with_context(|| format!("{}: cannot write", out.display()))?;
+    let people: usize = p.frames.iter().map(|f| f.people.len()).sum();
+    println!("wrote {} ({} frames, {people} person-frames; open it in a browser)", out.display(), p.frames.len());
+    Ok(())
 }
 
 fn describe(path: PathBuf) -> Result<()> {

@@ -1,12 +1,13 @@
 //! Every picture potr3d draws, in one place: a small RGB [`canvas`] with a PNG encoder, line and
 //! bar [`plot`]s (loss curves, benchmark bars), renders of a [`lift`] (2D input beside front,
-//! side and top views of the 3D skeletons, as a GIF or PNGs) and previews of augmented training
-//! [`clips`].
+//! side and top views of the 3D skeletons, as a GIF or PNGs), previews of augmented training
+//! [`clips`], and a self-contained HTML [`viewer`] of lifted poses.
 
 pub mod canvas;
 pub mod clips;
 pub mod lift;
 pub mod plot;
+pub mod viewer;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
