@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fuzzes one target for a fixed time (not part of CI or scripts/test.sh):
-#   ./scripts/fuzz.sh TARGET [SECONDS]     TARGET: tracks2d | tracks2d_stream | coco | alphapose | openpose | bvh | model_loading
+#   ./scripts/fuzz.sh TARGET [SECONDS]     TARGET: tracks2d | tracks2d_stream | coco | alphapose | openpose | mmpose | bvh | model_loading
 # Needs cargo-fuzz (`cargo install cargo-fuzz`) and a nightly toolchain. One process (no -jobs);
 # the corpus grows in fuzz/corpus/TARGET (seeded from fuzz/seeds/TARGET), crashes land in
 # fuzz/artifacts/TARGET. Prints the executions and the time at the end.

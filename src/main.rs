@@ -255,6 +255,8 @@ enum FormatArg {
     Coco,
     /// AlphaPose results (COCO-17, Halpe-26, Halpe-136, COCO-WholeBody).
     Alphapose,
+    /// MMPose predictions (--save-predictions).
+    Mmpose,
     /// An OpenPose folder written with the BODY_25 model.
     OpenposeBody25,
     /// An OpenPose folder written with the BODY_25B model.
@@ -270,6 +272,7 @@ impl From<FormatArg> for input::Format {
             FormatArg::Tracks2d => input::Format::Reader("tracks2d"),
             FormatArg::Coco => input::Format::Reader("coco"),
             FormatArg::Alphapose => input::Format::Reader("alphapose"),
+            FormatArg::Mmpose => input::Format::Reader("mmpose"),
             FormatArg::OpenposeBody25 => input::Format::OpenPose(L::Body25),
             FormatArg::OpenposeBody25b => input::Format::OpenPose(L::Body25B),
             FormatArg::OpenposeCoco18 => input::Format::OpenPose(L::Coco18),

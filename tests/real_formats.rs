@@ -149,3 +149,47 @@ fn openpose_real_folder_lifts_every_frame() {
     assert!(text.contains("OpenPose folder: 12 files, layout BODY_25B"), "{text}");
     assert_eq!(poses["frames"].as_array().unwrap().len(), 12);
 }
+
+#[test]
+fn mmpose_predictions_of_the_same_detections_lift_to_the_same_poses() {
+    // No MMPose file is in ../shared: the AlphaPose fixture's detections are written as MMPose
+    // predictions (frame_id, instances, keypoints [[x, y]], keypoint_scores, bbox x1 y1 x2 y2,
+    // track_id) and must lift exactly as the AlphaPose file does.
+    let ap: serde_json::Value = serde_json::from_slice(&std::fs::read(repo(ALPHAPOSE_FIXTURE)).unwrap()).unwrap();
+    let frames: Vec<serde_json::Value> = ap
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| {
+            let k: Vec<f64> = d["keypoints"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let b: Vec<f64> = d["box"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let frame: u64 = d["image_id"].as_str().unwrap().trim_end_matches(".jpg").parse().unwrap();
+            serde_json::json!({"frame_id": frame, "instances": [{
+                "keypoints": k.chunks(3).map(|c| [c[0], c[1]]).collect::<Vec<_>>(),
+                "keypoint_scores": k.chunks(3).map(|c| c[2]).collect::<Vec<_>>(),
+                "bbox": [[b[0], b[1], b[0] + b[2], b[1] + b[3]]],
+                "bbox_score": d["score"],
+                "track_id": d["idx"],
+            }]})
+        })
+        .collect();
+    let mm = scratch("mmpose").join("predictions.json");
+    std::fs::write(
+        &mm,
+        serde_json::to_vec(&serde_json::json!({"meta_info": {"dataset_name": "halpe26"}, "instance_info": frames})).unwrap(),
+    )
+    .unwrap();
+    let (text, mm_frames, _) = lift_alphapose(&mm, "mmpose-lift");
+    assert!(text.contains("MMPose predictions: 45 person detections with track ids"), "{text}");
+    assert!(text.contains("warning: 16 keypoint scores above 1 were read as 1"), "{text}");
+    assert_eq!(mm_frames, 45);
+    let read = |name: &str| std::fs::read(scratch(name).join("poses.json")).unwrap();
+    lift_alphapose(&repo(ALPHAPOSE_FIXTURE), "alphapose-for-mmpose");
+    assert!(read("mmpose-lift") == read("alphapose-for-mmpose"), "the same detections give the same poses");
+    // Negative control: one keypoint moved in the MMPose file changes the poses.
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&mm).unwrap()).unwrap();
+    v["instance_info"][10]["instances"][0]["keypoints"][9][0] = serde_json::json!(10.0);
+    std::fs::write(&mm, serde_json::to_vec(&v).unwrap()).unwrap();
+    lift_alphapose(&mm, "mmpose-moved");
+    assert!(read("mmpose-moved") != read("alphapose-for-mmpose"));
+}

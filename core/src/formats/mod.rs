@@ -6,7 +6,8 @@
 //!   (`stream_tracks2d`) in `tracks2d_stream` with its serde visitors in `tracks2d_visit`;
 //! - COCO keypoint results, what 2D pose estimators write: [`coco`]; AlphaPose's results in its
 //!   dialect of them (17 to 136 points, scores above 1, `box`, `idx`): [`alphapose`]; OpenPose
-//!   output folders (one file per frame; BODY_25, BODY_25B, COCO-18): [`openpose`];
+//!   output folders (one file per frame; BODY_25, BODY_25B, COCO-18): [`openpose`]; MMPose's
+//!   `--save-predictions` files: [`mmpose`];
 //! - `potr3d.poses3d.v1` (metric 3D joints out): `poses3d`; the same as CSV and as OpenSim TRC
 //!   marker files: [`poses_tables`];
 //! - writing outputs: whole files atomically (`atomic`), long ones a frame at a time
@@ -26,6 +27,7 @@ pub mod coco;
 mod detections;
 mod error;
 mod frames_writer;
+pub mod mmpose;
 pub mod openpose;
 mod poses3d;
 pub mod poses_tables;
@@ -44,6 +46,7 @@ pub use coco::CocoReader;
 pub use detections::{DetectionFrame, Detections, PersonDetection, Skipped};
 pub use error::FormatError;
 pub use frames_writer::JsonFramesWriter;
+pub use mmpose::MmPoseReader;
 pub use openpose::{read_openpose_folder, OpenPoseFolder, OpenPoseLayout};
 pub use poses3d::{CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, POSES3D_AXES, POSES3D_FORMAT, POSES3D_UNITS};
 pub use tracks2d::{
@@ -140,7 +143,7 @@ fn first_non_blank(bytes: &[u8]) -> Option<u8> {
 /// Every input reader, in the order [`detect`] asks them.
 pub fn readers() -> &'static [&'static dyn Reader] {
     // AlphaPose before COCO: its files are COCO-like lists that COCO's reader would claim.
-    &[&Tracks2dReader, &AlphaPoseReader, &CocoReader]
+    &[&Tracks2dReader, &MmPoseReader, &AlphaPoseReader, &CocoReader]
 }
 
 /// The first reader of [`readers`] that claims a file starting with `head`; the tracks2d reader
@@ -211,7 +214,7 @@ mod tests {
             assert_eq!(reader_by_name(r.name()).map(|r| r.name()), Some(r.name()));
         }
         assert!(reader_by_name("openpose").is_none());
-        assert_eq!(readers().iter().map(|r| r.name()).collect::<Vec<_>>(), ["tracks2d", "alphapose", "coco"]);
+        assert_eq!(readers().iter().map(|r| r.name()).collect::<Vec<_>>(), ["tracks2d", "mmpose", "alphapose", "coco"]);
     }
 
     #[test]
