@@ -374,3 +374,25 @@ fn poses_are_written_as_csv_and_as_opensim_trc_per_person() {
     // Negative control: no file for a person who is not there.
     assert!(!dir.join("m.person3.trc").exists());
 }
+
+#[test]
+fn renders_are_at_least_1280_px_wide() {
+    let dir = common::scratch("render-size");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/potr3d.onnx");
+    let input = dir.join("walk.json");
+    ok(&potr3d(&["sample", "--out", &s(&input), "--frames", "5", "--people", "2"]));
+    let (gif, pngs) = (dir.join("r.gif"), dir.join("frames"));
+    ok(&potr3d(&["lift", &s(&input), "--model", &s(&model), "--out", &s(&dir.join("p.json")), "--render", &s(&gif)]));
+    ok(&potr3d(&["lift", &s(&input), "--model", &s(&model), "--out", &s(&dir.join("p.json")), "--render", &s(&pngs)]));
+    // GIF: the logical screen size follows the 6-byte signature, little-endian.
+    let g = std::fs::read(&gif).unwrap();
+    let (gw, gh) = (u16::from_le_bytes([g[6], g[7]]), u16::from_le_bytes([g[8], g[9]]));
+    // PNG: IHDR's width and height, big-endian, at bytes 16 to 24.
+    let p = std::fs::read(pngs.join("frame_000000.png")).unwrap();
+    let (pw, ph) = (u32::from_be_bytes(p[16..20].try_into().unwrap()), u32::from_be_bytes(p[20..24].try_into().unwrap()));
+    assert_eq!((gw as u32, gh as u32), (pw, ph), "both renders are the same picture");
+    assert!(pw >= 1280 && ph >= 300, "{pw} x {ph}");
+    // Negative control: the check reads real sizes (a wrong offset would give 0 or garbage).
+    assert!(pw < 4000 && &g[..6] == b"GIF89a" && &p[12..16] == b"IHDR");
+}

@@ -5,6 +5,7 @@
 
 pub mod canvas;
 pub mod clips;
+pub mod font;
 pub mod lift;
 pub mod plot;
 pub mod viewer;
