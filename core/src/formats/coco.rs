@@ -101,7 +101,9 @@ impl Dialect {
         keypoint_counts: &[17],
         bbox_key: "bbox",
         id_keys: &["track_id", "id"],
-        clamp_scores_above_one: false,
+        // Detectors write heatmap scores slightly above 1, and COCO ground truth dressed as
+        // results writes its visibility flag 2: read as 1 and counted.
+        clamp_scores_above_one: true,
     };
 }
 
@@ -305,6 +307,30 @@ mod tests {
     }
 
     #[test]
+    fn scores_above_one_are_clamped_and_counted() {
+        let (frames, skipped) = coco_from_bytes(format!("[{}]", det("1", 1, 5.0).replace("0.9", "1.9")).as_bytes(), "d.json").unwrap();
+        assert_eq!(skipped.clamped_scores, 17);
+        assert!(frames[0].detections[0].keypoints.iter().all(|k| k.score == 1.0));
+    }
+
+    #[test]
+    fn the_cocoapi_results_file_is_read_when_present() {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/data/real-inputs/coco-results-cocoapi/person_keypoints_val2014_fakekeypoints100_results.json");
+        if !p.exists() {
+            eprintln!("SKIPPED: {} is not there (it is in ../shared, outside the repository)", p.display());
+            return;
+        }
+        // Ground truth dressed as results: visibility flags 2 as scores (clamped), integer image
+        // ids as frames.
+        let (frames, skipped) = read_coco(&p).unwrap();
+        let detections: usize = frames.iter().map(|f| f.detections.len()).sum();
+        let images = frames.iter().filter(|f| !f.detections.is_empty()).count();
+        assert_eq!((detections + skipped.all_zero, images), (125, 47), "{skipped:?}");
+        assert!(skipped.clamped_scores > 0);
+    }
+
+    #[test]
     fn frames_categories_and_placeholders() {
         let text = format!("[{}, {}, {}, {}]", det("\"clip_0005.jpg\"", 1, 10.0), det("3", 1, 20.0), det("4", 2, 30.0), det("4", 1, 0.0));
         let (frames, skipped) = coco_from_bytes(text.as_bytes(), "d.json").unwrap();
@@ -374,7 +400,7 @@ mod tests {
             ("{\"a\": 1}".to_string(), "expected a JSON list"),
             ("[{\"image_id\": 1, \"keypoints\": [1, 2]}]".to_string(), "[0]: keypoints has 2 numbers"),
             (det("\"nodigits.jpg\"", 1, 5.0).replace("{", "[{").replacen("}", "}]", 1), "holds no frame number"),
-            (format!("[{}]", det("1", 1, 5.0).replace("0.9", "1.9")), "score must be in [0, 1]"),
+            (format!("[{}]", det("1", 1, 5.0).replace("0.9", "-0.9")), "score must be in [0, 1]"),
         ] {
             let e = coco_from_bytes(text.as_bytes(), "bad.json").unwrap_err().to_string();
             assert!(e.contains(want), "{want:?} not in {e:?}");
