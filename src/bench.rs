@@ -2,7 +2,6 @@
 //! The runtime comparison (candle / tract / onnxruntime) is a cargo bench, `benches/runtimes.rs`,
 //! because onnxruntime is only a development dependency.
 
-use crate::input;
 use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use potr3d_model::Config;
@@ -223,14 +222,14 @@ fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize)
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("dets.json");
     std::fs::write(&path, serde_json::to_vec(&coco)?)?;
-    let flags = input::CameraFlags {
+    let flags = potr3d_track::input::CameraFlags {
         image_size: Some(potr3d_core::ImageSize { width: 1280.0, height: 720.0 }),
         camera: Some(potr3d_core::camera::CameraOverride::Focal(1000.0)),
     };
     let (mut track_s, mut lift_s, mut total_s) = (vec![], vec![], vec![]);
     for _ in 0..repeats + 1 {
         let t0 = std::time::Instant::now();
-        let (tracks, _) = input::read_input(&path, &flags, model.info().mask_threshold, None)?;
+        let (tracks, _) = potr3d_track::input::read_input(&path, &flags, model.info().mask_threshold, None)?;
         let t1 = std::time::Instant::now();
         let poses = model.lift(
             &tracks,

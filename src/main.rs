@@ -1,16 +1,19 @@
 //! The `potr3d` command line: parses arguments and wires the library crates (model, export,
 //! runtime, train, eval, render); the work itself is theirs.
 
+mod args;
 mod bench;
-mod input;
+
+use args::{FormatArg, InitArg, ProtocolArg, TooManyArg};
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use potr3d_core::camera::CameraOverride;
+use potr3d_core::formats::poses_tables::{table_of, write_poses as write_poses_to};
 use potr3d_core::formats::write_atomic;
 use potr3d_model::{Config, Lifter};
-use potr3d_runtime::{lift_tracks2d_file, FileLift, LiftOptions, Model, Streamed, TooManyPersons};
+use potr3d_runtime::{lift_tracks2d_file, FileLift, LiftOptions, Model, Streamed};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -196,7 +199,7 @@ struct LiftArgs {
     #[arg(long, default_value = "models/potr3d.onnx")]
     model: PathBuf,
     /// Image size WIDTHxHEIGHT (needed for COCO results, which do not carry it).
-    #[arg(long, value_parser = input::parse_image_size)]
+    #[arg(long, value_parser = potr3d_core::camera::parse_image_size)]
     image_size: Option<potr3d_core::ImageSize>,
     /// Focal length in pixels (default: the input's camera, else 1500 px as the paper used for
     /// in-the-wild video).
@@ -225,85 +228,6 @@ struct LiftArgs {
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum ProtocolArg {
-    /// Clips of the validation split of the training data.
-    Val,
-    /// The validation motions seen from cameras outside the training ranges.
-    UnseenViews,
-    /// The real two-person interactions of data/holdout/cmu-pairs.
-    Holdout,
-}
-
-impl From<ProtocolArg> for potr3d_eval::Protocol {
-    fn from(p: ProtocolArg) -> Self {
-        match p {
-            ProtocolArg::Val => potr3d_eval::Protocol::Val,
-            ProtocolArg::UnseenViews => potr3d_eval::Protocol::UnseenViews,
-            ProtocolArg::Holdout => potr3d_eval::Protocol::Holdout,
-        }
-    }
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum FormatArg {
-    /// potr3d.tracks2d.v1.
-    Tracks2d,
-    /// COCO keypoint results.
-    Coco,
-    /// AlphaPose results (COCO-17, Halpe-26, Halpe-136, COCO-WholeBody).
-    Alphapose,
-    /// MMPose predictions (--save-predictions).
-    Mmpose,
-    /// An OpenPose folder written with the BODY_25 model.
-    OpenposeBody25,
-    /// An OpenPose folder written with the BODY_25B model.
-    OpenposeBody25b,
-    /// An OpenPose folder written with the COCO (18 points) model.
-    OpenposeCoco18,
-}
-
-impl From<FormatArg> for input::Format {
-    fn from(f: FormatArg) -> Self {
-        use potr3d_core::formats::OpenPoseLayout as L;
-        match f {
-            FormatArg::Tracks2d => input::Format::Reader("tracks2d"),
-            FormatArg::Coco => input::Format::Reader("coco"),
-            FormatArg::Alphapose => input::Format::Reader("alphapose"),
-            FormatArg::Mmpose => input::Format::Reader("mmpose"),
-            FormatArg::OpenposeBody25 => input::Format::OpenPose(L::Body25),
-            FormatArg::OpenposeBody25b => input::Format::OpenPose(L::Body25B),
-            FormatArg::OpenposeCoco18 => input::Format::OpenPose(L::Coco18),
-        }
-    }
-}
-
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum InitArg {
-    /// Seeded random weights (--seed).
-    Random,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum TooManyArg {
-    /// Lift everyone, in groups of at most N_max persons, nearby persons together.
-    Group,
-    /// Refuse the input, naming the frames and ids.
-    Refuse,
-    /// Keep the N_max most confident persons of each clip.
-    KeepMostConfident,
-}
-
-impl From<TooManyArg> for TooManyPersons {
-    fn from(t: TooManyArg) -> Self {
-        match t {
-            TooManyArg::Group => TooManyPersons::Group,
-            TooManyArg::Refuse => TooManyPersons::Refuse,
-            TooManyArg::KeepMostConfident => TooManyPersons::KeepMostConfident,
-        }
-    }
 }
 
 /// Keeps freed tensor buffers in the process instead of unmapping them (glibc only): candle
@@ -408,21 +332,34 @@ fn lift(a: LiftArgs) -> Result<()> {
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
     // CSV and TRC are written from the whole lift.
-    let forced_whole = a.format.is_some_and(|f| f != FormatArg::Tracks2d) || out_table(&a.out).is_some();
-    if a.render.is_none() && !forced_whole && !input::is_read_whole(&a.input)? {
+    let forced_whole = a.format.is_some_and(|f| f != FormatArg::Tracks2d) || table_of(&a.out).is_some();
+    if a.render.is_none() && !forced_whole && !potr3d_track::input::is_read_whole(&a.input)? {
         match lift_streaming(&a, &model)? {
             Streamed::Done(_) => return Ok(()),
             Streamed::Unstreamable(why) => eprintln!("note: {}: {why}; reading the whole file", a.input.display()),
         }
     }
-    let flags = input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
-    let (tracks, kind) = input::read_input(&a.input, &flags, model.info().mask_threshold, a.format.map(Into::into))?;
+    let flags = potr3d_track::input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
+    let (tracks, kind) = potr3d_track::input::read_input(&a.input, &flags, model.info().mask_threshold, a.format.map(Into::into))?;
     if let Some(p) = &a.tracks_out {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
     }
     let too_many = a.too_many.into();
-    if let input::InputKind::Detections { title, detections, tracked, tracks, skipped_categories, skipped_empty, clamped_scores } = &kind {
+    if let potr3d_track::input::InputKind::Detections {
+        title,
+        detections,
+        tracked,
+        tracks,
+        skipped_categories,
+        skipped_empty,
+        clamped_scores,
+        layout_note,
+    } = &kind
+    {
+        if let Some(n) = layout_note {
+            println!("{n}");
+        }
         println!(
             "{title}: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
             if *tracked { " without ids" } else { " with track ids" },
@@ -444,7 +381,7 @@ fn lift(a: LiftArgs) -> Result<()> {
     bar.finish_and_clear();
     write_poses(&a.out, &poses)?;
     let people: usize = poses.frames.iter().map(|f| f.people.len()).sum();
-    let what = if out_table(&a.out) == Some("trc") { "lifted".to_string() } else { format!("wrote {}", a.out.display()) };
+    let what = if table_of(&a.out) == Some("trc") { "lifted".to_string() } else { format!("wrote {}", a.out.display()) };
     println!("{what} ({} frames, {} person-frames, model {})", poses.frames.len(), people, poses.model.name);
     let thr = model.info().mask_threshold;
     let people_in: usize =
@@ -458,33 +395,14 @@ fn lift(a: LiftArgs) -> Result<()> {
     Ok(())
 }
 
-/// `csv` or `trc` when `--out` names one of those tables (by its extension).
-fn out_table(out: &std::path::Path) -> Option<&'static str> {
-    match out.extension()?.to_str()?.to_ascii_lowercase().as_str() {
-        "csv" => Some("csv"),
-        "trc" => Some("trc"),
-        _ => None,
-    }
-}
-
-/// Writes the poses to `out` in the format its extension names (JSON otherwise), atomically.
+/// Writes the poses in the format `--out` names (`core::formats::poses_tables::write_poses`).
 fn write_poses(out: &std::path::Path, poses: &potr3d_core::formats::Poses3dFile) -> Result<()> {
-    use potr3d_core::formats::poses_tables::{person_ids, to_csv, to_trc};
-    let write = |p: &std::path::Path, bytes: &[u8]| write_atomic(p, bytes).with_context(|| format!("{}: cannot write", p.display()));
-    match out_table(out) {
-        Some("csv") => write(out, to_csv(poses).as_bytes()),
-        Some(_) => {
-            let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("poses");
-            for id in person_ids(poses) {
-                let name = format!("{stem}.person{id}.trc");
-                let path = out.with_file_name(&name);
-                write(&path, to_trc(poses, id, &name).as_bytes())?;
-                println!("wrote {} (person {id}, OpenSim markers, metres, Y up)", path.display());
-            }
-            Ok(())
+    for (path, person) in write_poses_to(out, poses).with_context(|| format!("{}: cannot write", out.display()))? {
+        if let Some(id) = person {
+            println!("wrote {} (person {id}, OpenSim markers, metres, Y up)", path.display());
         }
-        None => write(out, &serde_json::to_vec(poses).context("serialising the poses")?),
     }
+    Ok(())
 }
 
 /// --focal, --camera or --fov (clap lets through at most one).

@@ -78,6 +78,16 @@ impl CameraOverride {
     }
 }
 
+/// Parses "1920x1080" (each side 1 to 100000 pixels).
+pub fn parse_image_size(s: &str) -> Result<ImageSize, String> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, found \"{s}\""))?;
+    let parse = |v: &str| v.trim().parse::<f32>().ok().filter(|x| x.is_finite() && *x >= 1.0 && *x <= 100_000.0);
+    match (parse(w), parse(h)) {
+        (Some(width), Some(height)) => Ok(ImageSize { width, height }),
+        _ => Err(format!("expected WIDTHxHEIGHT in pixels, found \"{s}\"")),
+    }
+}
+
 /// Parses "fx,fy,cx,cy" in pixels (focal lengths positive, all finite).
 pub fn parse_intrinsics(s: &str) -> Result<Intrinsics, String> {
     let v: Vec<f32> = s

@@ -19,7 +19,8 @@
 //!   writes the result as `potr3d.tracks2d.v1` frames.
 //! - [`track_detections`] is the whole step from a detector's output as
 //!   `potr3d_core::formats` reads it to tracks: the detector's ids when every detection has
-//!   one, [`track_sequence`] otherwise.
+//!   one, [`track_sequence`] otherwise; [`input::read_input`] the whole way from any input
+//!   file or folder to tracks.
 //!
 //! Everything is deterministic, and the result does not depend on the order of the
 //! detections within a frame: they are sorted internally by (score descending, box, keypoints,
@@ -48,6 +49,7 @@ mod detection;
 mod error;
 mod from_detections;
 mod hungarian;
+pub mod input;
 mod select;
 mod tracker;
 

@@ -7,6 +7,39 @@
 
 use super::poses3d::Poses3dFile;
 use std::fmt::Write;
+use std::path::{Path, PathBuf};
+
+/// The table `out` names by its extension (`csv` or `trc`, any case); `None` for JSON.
+pub fn table_of(out: &Path) -> Option<&'static str> {
+    match out.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+        "csv" => Some("csv"),
+        "trc" => Some("trc"),
+        _ => None,
+    }
+}
+
+/// Writes `poses` in the format `out`'s extension names, atomically: JSON (anything but the
+/// tables), CSV to `out`, or one TRC file per person beside it (`NAME.personID.trc`). Returns
+/// the files written, with the person of each TRC.
+pub fn write_poses(out: &Path, poses: &Poses3dFile) -> std::io::Result<Vec<(PathBuf, Option<i64>)>> {
+    match table_of(out) {
+        Some("csv") => super::write_atomic(out, to_csv(poses).as_bytes()).map(|_| vec![(out.to_path_buf(), None)]),
+        Some(_) => {
+            let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("poses");
+            let mut written = vec![];
+            for id in person_ids(poses) {
+                let name = format!("{stem}.person{id}.trc");
+                let path = out.with_file_name(&name);
+                super::write_atomic(&path, to_trc(poses, id, &name).as_bytes())?;
+                written.push((path, Some(id)));
+            }
+            Ok(written)
+        }
+        None => {
+            super::write_atomic(out, &serde_json::to_vec(poses).map_err(std::io::Error::other)?).map(|_| vec![(out.to_path_buf(), None)])
+        }
+    }
+}
 
 /// `frame,time_s,person,joint,x_m,y_m,z_m`, one row per joint of every person in every frame.
 pub fn to_csv(poses: &Poses3dFile) -> String {

@@ -1,12 +1,27 @@
-//! The inputs `potr3d lift` takes, wired from their parts: the format is recognised and read by
-//! `potr3d_core::formats` (a `potr3d.tracks2d.v1` file, or what a 2D pose estimator writes: COCO
-//! keypoint results, AlphaPose results), detections are tracked by `potr3d_track` when they carry no identities,
-//! and the camera flags are applied here.
+//! Any input file to tracks: the format is recognised and read by `potr3d_core::formats` (a
+//! `potr3d.tracks2d.v1` file, or what a 2D pose estimator writes: COCO keypoint results,
+//! AlphaPose results, MMPose predictions, an OpenPose folder), detections are tracked here when
+//! they carry no identities ([`crate::track_detections`]), and the user's camera is applied.
 
-use anyhow::{bail, Context, Result};
+use crate::track_detections;
 use potr3d_core::camera::{CameraOverride, ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
+use potr3d_core::formats::FormatError;
 use potr3d_core::formats::{self, Head, Input, Reader, Tracks2d, Tracks2dFile, Tracks2dReader, TRACKS2D_FORMAT};
 use std::path::Path;
+
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error(transparent)]
+    Format(#[from] FormatError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+type Result<T> = std::result::Result<T, InputError>;
+
+fn invalid(m: String) -> InputError {
+    InputError::Invalid(m)
+}
 
 /// The `--format` of `potr3d lift`: a file reader by name, or an OpenPose folder's layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -15,7 +30,7 @@ pub enum Format {
     OpenPose(formats::OpenPoseLayout),
 }
 
-/// Camera flags of `potr3d lift`.
+/// The camera given by the user (`--image-size`, and `--focal`, `--camera` or `--fov`).
 #[derive(Debug, Clone, Default)]
 pub struct CameraFlags {
     pub image_size: Option<ImageSize>,
@@ -36,17 +51,9 @@ pub enum InputKind {
         skipped_categories: usize,
         skipped_empty: usize,
         clamped_scores: usize,
+        /// How the layout was found, for folders whose files do not say it (OpenPose).
+        layout_note: Option<String>,
     },
-}
-
-/// Parses "1920x1080".
-pub fn parse_image_size(s: &str) -> Result<ImageSize, String> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, found \"{s}\""))?;
-    let parse = |v: &str| v.trim().parse::<f32>().ok().filter(|x| x.is_finite() && *x >= 1.0 && *x <= 100_000.0);
-    match (parse(w), parse(h)) {
-        (Some(width), Some(height)) => Ok(ImageSize { width, height }),
-        _ => Err(format!("expected WIDTHxHEIGHT in pixels, found \"{s}\"")),
-    }
 }
 
 /// Whether `potr3d lift` reads `path` whole: true for every input but a tracks2d file (a
@@ -55,7 +62,7 @@ pub fn is_read_whole(path: &Path) -> Result<bool> {
     if path.is_dir() {
         return Ok(true);
     }
-    let head = Head::read(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
+    let head = Head::read(path).map_err(|e| invalid(format!("{}: file: cannot read: {e}", path.display())))?;
     Ok(formats::detect(&head).name() != Tracks2dReader.name())
 }
 
@@ -63,26 +70,30 @@ pub fn is_read_whole(path: &Path) -> Result<bool> {
 /// and applies the camera flags; `threshold` is the model's confidence threshold.
 pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Option<Format>) -> Result<(Tracks2d, InputKind)> {
     let name = path.display().to_string();
-    let (detections, title) = if path.is_dir() {
+    let (detections, title, layout_note) = if path.is_dir() {
         let layout = match format {
             None => None,
             Some(Format::OpenPose(l)) => Some(l),
-            Some(Format::Reader(r)) => bail!("{name}: a folder (OpenPose, one JSON file per frame), not a {r} file"),
+            Some(Format::Reader(r)) => {
+                return Err(invalid(format!("{name}: a folder (OpenPose, one JSON file per frame), not a {r} file")))
+            }
         };
         let folder = formats::read_openpose_folder(path, layout)?;
-        println!(
+        let note = format!(
             "OpenPose folder: {} files, layout {} ({})",
             folder.files,
             folder.layout.name(),
             if folder.layout_detected { "told from the content; --format openpose-... forces one" } else { "given" }
         );
-        (folder.detections, "OpenPose keypoints")
+        (folder.detections, "OpenPose keypoints", Some(note))
     } else {
-        let bytes = std::fs::read(path).with_context(|| format!("{}: file: cannot read", path.display()))?;
+        let bytes = std::fs::read(path).map_err(|e| invalid(format!("{}: file: cannot read: {e}", path.display())))?;
         let reader = match format {
             None => formats::detect(&Head::of(&bytes)),
-            Some(Format::Reader(r)) => formats::reader_by_name(r).with_context(|| format!("no reader {r}"))?,
-            Some(Format::OpenPose(_)) => bail!("{name}: OpenPose writes a folder of JSON files (one per frame); give the folder"),
+            Some(Format::Reader(r)) => formats::reader_by_name(r).ok_or_else(|| invalid(format!("no reader {r}")))?,
+            Some(Format::OpenPose(_)) => {
+                return Err(invalid(format!("{name}: OpenPose writes a folder of JSON files (one per frame); give the folder")))
+            }
         };
         match reader.read(&bytes, &name, threshold)? {
             Input::Tracked(mut tracks) => {
@@ -92,18 +103,17 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Opt
                 }
                 return Ok((tracks, InputKind::Tracks2d));
             }
-            Input::Detections(d) => (d, reader.title()),
+            Input::Detections(d) => (d, reader.title(), None),
         }
     };
     // Detections carry no camera: the flags give it.
     let Some(image) = camera.image_size else {
-        bail!("{name}: {title} carry no image size: give --image-size WIDTHxHEIGHT");
+        return Err(invalid(format!("{name}: {title} carry no image size: give --image-size WIDTHxHEIGHT")));
     };
     if detections.frames.is_empty() {
-        bail!("{name}: no person detections in the file");
+        return Err(invalid(format!("{name}: no person detections in the file")));
     }
-    let tracked = potr3d_track::track_detections(&detections, &potr3d_track::TrackerConfig::default())
-        .with_context(|| format!("{name}: tracking"))?;
+    let tracked = track_detections(&detections, &crate::TrackerConfig::default()).map_err(|e| invalid(format!("{name}: tracking: {e}")))?;
     let centred = Intrinsics { fx: DEFAULT_FOCAL_PX, fy: DEFAULT_FOCAL_PX, cx: image.width / 2.0, cy: image.height / 2.0 };
     let intrinsics = camera.camera.map_or(centred, |o| o.apply(image, centred));
     let kind = InputKind::Detections {
@@ -114,6 +124,7 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Opt
         skipped_categories: detections.skipped.other_categories,
         skipped_empty: detections.skipped.all_zero,
         clamped_scores: detections.skipped.clamped_scores,
+        layout_note,
     };
     let file = Tracks2dFile {
         format: TRACKS2D_FORMAT.into(),

@@ -1,0 +1,84 @@
+//! The typed values of the command line's options (`clap::ValueEnum`) and what each means to
+//! the libraries.
+
+use clap::ValueEnum;
+use potr3d_runtime::TooManyPersons;
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ProtocolArg {
+    /// Clips of the validation split of the training data.
+    Val,
+    /// The validation motions seen from cameras outside the training ranges.
+    UnseenViews,
+    /// The real two-person interactions of data/holdout/cmu-pairs.
+    Holdout,
+}
+
+impl From<ProtocolArg> for potr3d_eval::Protocol {
+    fn from(p: ProtocolArg) -> Self {
+        match p {
+            ProtocolArg::Val => potr3d_eval::Protocol::Val,
+            ProtocolArg::UnseenViews => potr3d_eval::Protocol::UnseenViews,
+            ProtocolArg::Holdout => potr3d_eval::Protocol::Holdout,
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FormatArg {
+    /// potr3d.tracks2d.v1.
+    Tracks2d,
+    /// COCO keypoint results.
+    Coco,
+    /// AlphaPose results (COCO-17, Halpe-26, Halpe-136, COCO-WholeBody).
+    Alphapose,
+    /// MMPose predictions (--save-predictions).
+    Mmpose,
+    /// An OpenPose folder written with the BODY_25 model.
+    OpenposeBody25,
+    /// An OpenPose folder written with the BODY_25B model.
+    OpenposeBody25b,
+    /// An OpenPose folder written with the COCO (18 points) model.
+    OpenposeCoco18,
+}
+
+impl From<FormatArg> for potr3d_track::input::Format {
+    fn from(f: FormatArg) -> Self {
+        use potr3d_core::formats::OpenPoseLayout as L;
+        match f {
+            FormatArg::Tracks2d => potr3d_track::input::Format::Reader("tracks2d"),
+            FormatArg::Coco => potr3d_track::input::Format::Reader("coco"),
+            FormatArg::Alphapose => potr3d_track::input::Format::Reader("alphapose"),
+            FormatArg::Mmpose => potr3d_track::input::Format::Reader("mmpose"),
+            FormatArg::OpenposeBody25 => potr3d_track::input::Format::OpenPose(L::Body25),
+            FormatArg::OpenposeBody25b => potr3d_track::input::Format::OpenPose(L::Body25B),
+            FormatArg::OpenposeCoco18 => potr3d_track::input::Format::OpenPose(L::Coco18),
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InitArg {
+    /// Seeded random weights (--seed).
+    Random,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum TooManyArg {
+    /// Lift everyone, in groups of at most N_max persons, nearby persons together.
+    Group,
+    /// Refuse the input, naming the frames and ids.
+    Refuse,
+    /// Keep the N_max most confident persons of each clip.
+    KeepMostConfident,
+}
+
+impl From<TooManyArg> for TooManyPersons {
+    fn from(t: TooManyArg) -> Self {
+        match t {
+            TooManyArg::Group => TooManyPersons::Group,
+            TooManyArg::Refuse => TooManyPersons::Refuse,
+            TooManyArg::KeepMostConfident => TooManyPersons::KeepMostConfident,
+        }
+    }
+}
