@@ -9,9 +9,8 @@
 //! - Baselines (needs the training data, `POTR3D_DATA`, default ../shared/data; skipped, saying
 //!   so, when absent), on 64 clips of the val protocol: the model beats the flat skeleton, the
 //!   mean pose and the linear least-squares lifter on MPJPE rel and PA-MPJPE with shoulder and
-//!   hip widths within 30 % (the floor, in the default suite); the target, widths within 15 %,
-//!   is an ignored test until a shipped model reaches it. Negative control: the zero-embedding
-//!   model fails either bar.
+//!   hip widths within 30 % (the floor) and within 15 % (the target, reached by the step-7,750
+//!   model). Negative control: the zero-embedding model fails either bar.
 
 mod common;
 
@@ -175,9 +174,9 @@ fn fails_bar(r: &serde_json::Value, baselines: &[&str], widths: std::ops::RangeI
 }
 
 /// The floor every shipped model must hold: past all three baselines on the relative measures,
-/// and widths far from the collapsed models' (0.17 shoulder, 0.30 hip). The shipped step-3,000
-/// model reads MPJPE rel 90.1, PA-MPJPE 66.2, widths 0.89 / 0.84 on these 64 clips, against the
-/// linear lifter's 156.6 / 83.4 (on 256 clips).
+/// and widths far from the collapsed models' (0.17 shoulder, 0.30 hip). The shipped step-7,750
+/// model reads MPJPE rel 71.1, PA-MPJPE 53.2, widths 0.98 / 0.95 on these 64 clips, against the
+/// linear lifter's 162.8 / 86.1.
 const FLOOR: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose", "linear"], 0.7..=1.3);
 /// The first target of the quality issue: past the linear lifter too, widths within 15 %.
 const TARGET: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose", "linear"], 0.85..=1.15);
@@ -206,10 +205,8 @@ fn the_shipped_model_beats_the_three_baselines() {
     check_bar(FLOOR, "floor");
 }
 
-/// Not reached yet by the shipped model, by a hair: its hip width ratio is 0.84 on these clips
-/// (0.86 on the 256 of the model card). Run it with `--ignored`.
+/// Reached by the step-7,750 model (the step-3,000 one missed it: hip 0.84).
 #[test]
-#[ignore = "the first target of the quality issue, not reached yet: widths within 15 % (hip 0.84)"]
 fn target_the_shipped_model_beats_the_linear_lifter_with_true_widths() {
     check_bar(TARGET, "target");
 }
