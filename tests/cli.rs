@@ -301,14 +301,9 @@ fn a_closed_pipe_ends_describe_quietly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     use std::os::unix::process::ExitStatusExt;
-    assert!(out.status.success() || out.status.signal() == Some(libc_sigpipe()), "{:?} {err}", out.status);
+    assert!(out.status.success() || out.status.signal() == Some(libc::SIGPIPE), "{:?} {err}", out.status);
     // Negative control: with the reader there, describe prints the model's name.
     assert!(ok(&potr3d(&["describe", model.to_str().unwrap()])).contains("\"name\""));
-}
-
-/// SIGPIPE's number on Linux and the BSDs.
-fn libc_sigpipe() -> i32 {
-    13
 }
 
 #[test]
