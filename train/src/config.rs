@@ -46,6 +46,11 @@ pub struct TrainConfig {
     pub threads: usize,
     /// Use the fused training executor when available.
     pub fused: bool,
+    /// Start from these weights (a `Lifter::load` file, e.g. another run's `best.safetensors`)
+    /// instead of a random initialisation: a fine-tune. The optimiser and the schedule start
+    /// afresh. Absent: random.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<String>,
 }
 
 fn default_rel_weight() -> f64 {
@@ -72,6 +77,10 @@ pub enum BestBy {
     MpjpeAbs,
     /// Root-relative MPJPE plus PA-MPJPE: the pose itself.
     Pose,
+    /// The pose (MPJPE rel + PA-MPJPE) plus a tenth of MPJPE abs and the root-relative MPJVE:
+    /// for runs that work on the root and the smoothness without giving up the pose (a tenth,
+    /// because MPJPE abs is about ten times MPJPE rel on val).
+    PoseRootSmooth,
 }
 
 impl BestBy {
@@ -80,6 +89,7 @@ impl BestBy {
         match self {
             BestBy::MpjpeAbs => m.mpjpe_abs_mm,
             BestBy::Pose => m.mpjpe_rel_mm + m.pa_mpjpe_mm,
+            BestBy::PoseRootSmooth => m.mpjpe_rel_mm + m.pa_mpjpe_mm + 0.1 * m.mpjpe_abs_mm + m.mpjve_rel_mm,
         }
     }
 }
@@ -108,6 +118,7 @@ impl Default for TrainConfig {
             checkpoint_every: 100,
             threads: 2,
             fused: true,
+            init_from: None,
         }
     }
 }

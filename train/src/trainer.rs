@@ -95,7 +95,11 @@ impl Trainer {
             recover_run_folder(dir, t.step)?;
             t
         } else {
-            let initial = Lifter::random(&cfg.model, cfg.seed, &device)?;
+            let initial = match &cfg.init_from {
+                None => Lifter::random(&cfg.model, cfg.seed, &device)?,
+                Some(w) => Lifter::load(Path::new(w), Some(&cfg.model), &device)
+                    .map_err(|e| file_err(Path::new(w), format!("cannot start from these weights: {e}")))?,
+            };
             let model = TrainableLifter::new(&initial, &device)?;
             let opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
             Trainer { cfg: cfg.clone(), dir: dir.to_path_buf(), model, opt, step: 0, best_val_mm: f64::INFINITY, train, val, device }
