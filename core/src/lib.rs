@@ -9,6 +9,7 @@ pub mod batch;
 pub mod camera;
 pub mod clip;
 pub mod contract;
+pub mod engine;
 pub mod formats;
 pub mod metrics;
 pub mod rng;

@@ -7,6 +7,7 @@
 
 pub mod candle_graph;
 pub mod config;
+pub mod engine;
 mod fast_graph;
 pub mod graph;
 pub mod init;

@@ -1,31 +1,35 @@
-//! Portable CPU inference of potr3d `.onnx` files with tract. No candle anywhere below this
-//! crate: it reads only the ONNX file, whose metadata says everything needed.
+//! Portable CPU inference of potr3d `.onnx` files: tract by default, onnxruntime on request
+//! ([`engine`]). No candle anywhere below this crate: it reads only the ONNX file, whose
+//! metadata says everything needed.
 //!
-//! The API is three calls: [`Model::load`], [`Model::info`] (describe) and [`Model::lift`]
-//! (tracked 2D keypoints in, metric 3D poses out); [`Model::lift_stream`] is the same lift a
-//! frame at a time in constant memory, and [`Model::run`] runs one raw batch.
+//! The API is three calls: [`Model::load`] (or [`Model::load_with`] an engine), [`Model::info`]
+//! (describe) and [`Model::lift`] (tracked 2D keypoints in, metric 3D poses out);
+//! [`Model::lift_stream`] is the same lift a frame at a time in constant memory, and
+//! [`Model::run`] runs one raw batch.
 //!
 //! What it accepts (metadata keys, format version, opsets, ops, input and output names) is
 //! [`potr3d_core::contract`], which the exporter writes.
 
+pub mod engine;
 mod lift;
 mod lift_file;
 
+pub use engine::{EngineKind, LoadOptions};
 pub use lift::{LiftOptions, LiftStream, TooManyPersons};
 pub use lift_file::{lift_tracks2d_file, FileLift, FileLiftError, FileLiftSummary, Streamed};
 
 use potr3d_core::batch::InputBatch;
+pub use potr3d_core::engine::{Engine, EngineError, RunOutput};
+
+use engine::{OrtEngine, TractEngine};
 use potr3d_core::contract::{
-    self, ACCEPTED_OPSETS, DIM_BATCH, DIM_FRAMES, DIM_PERSONS, FORMAT_VERSION, KEY_CONFIG, KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET,
+    self, ACCEPTED_OPSETS, FORMAT_VERSION, KEY_CONFIG, KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET,
     KEY_MASK_THRESHOLD, KEY_NAME, KEY_N_MAX, KEY_PARAMETERS, KEY_PARENTS, KEY_T_MAX, OPS, OPSET, OUTPUTS,
 };
 use prost::Message;
 use sha2::{Digest, Sha256};
-use std::collections::HashMap;
 use std::path::{Component, Path};
-use std::sync::{Arc, Mutex};
 use tract_onnx::pb;
-use tract_onnx::prelude::*;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RuntimeError {
@@ -58,35 +62,11 @@ pub struct ModelInfo {
     pub file_bytes: u64,
 }
 
-/// A loaded model. tract optimises much better for known shapes (measured in
-/// benches/runtimes.rs: 1.6x faster per clip than one plan with B, T, N symbolic), so the model
-/// keeps its decluttered graph with the symbols open and builds one optimised plan per input
-/// shape on first use: (1, T_max, N_max) at load time, any other (B, T, N) when it first comes.
+/// A loaded model: what its file says about itself and the engine that runs it.
 pub struct Model {
     info: ModelInfo,
-    typed: TypedModel,
-    plans: Mutex<HashMap<[usize; 3], Arc<TypedRunnableModel>>>,
+    engine: Box<dyn Engine>,
     path: String,
-}
-
-/// Plans kept per model; beyond this, a new shape's plan is built for the call and dropped.
-const MAX_CACHED_PLANS: usize = 32;
-
-/// `typed` with B, T, N set to `shape`, optimised into a plan. tract panics become errors.
-fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<TypedRunnableModel>, String> {
-    quietly(|| {
-        let subs: HashMap<Symbol, TDim> = [DIM_BATCH, DIM_FRAMES, DIM_PERSONS]
-            .iter()
-            .zip(shape)
-            .map(|(name, v)| (typed.symbols.sym(name), TDim::Val(v as i64)))
-            .collect();
-        typed
-            .set_symbols(&subs)
-            .and_then(|m| m.into_optimized())
-            .and_then(|m| m.into_runnable())
-            .map_err(|e| format!("cannot optimize the graph for shape {shape:?}: {e:#}"))
-    })
-    .unwrap_or_else(|payload| Err(format!("tract failed while optimizing the graph for shape {shape:?}: {}", panic_text(&payload))))
 }
 
 /// The largest model file this runtime reads (checked before reading it).
@@ -107,6 +87,11 @@ impl Model {
     /// potr3d models, use ops or opsets the exporter does not emit, or point their external data
     /// outside the model's folder.
     pub fn load(path: &Path) -> Result<Model> {
+        Self::load_with(path, LoadOptions::default())
+    }
+
+    /// [`Model::load`] with the engine and the number of concurrent runs chosen.
+    pub fn load_with(path: &Path, opts: LoadOptions) -> Result<Model> {
         let name = path.display().to_string();
         let bad = |problem: String| RuntimeError::Model { path: name.clone(), problem };
         let len = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?.len();
@@ -118,41 +103,53 @@ impl Model {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => std::path::PathBuf::from("."),
         };
-        Self::from_bytes(&bytes, &name, Some(&folder))
+        Self::from_bytes_with(&bytes, &name, Some(&folder), opts)
     }
 
     /// [`Model::load`] from the bytes of a model file; `name` names it in errors. External data
     /// is read from `folder` (and must stay inside it); with `folder` `None` a model with
     /// external data is refused.
     pub fn from_bytes(bytes: &[u8], name: &str, folder: Option<&Path>) -> Result<Model> {
+        Self::from_bytes_with(bytes, name, folder, LoadOptions::default())
+    }
+
+    /// [`Model::from_bytes`] with the engine and the number of concurrent runs chosen.
+    pub fn from_bytes_with(bytes: &[u8], name: &str, folder: Option<&Path>, opts: LoadOptions) -> Result<Model> {
         let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
         let (proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
-        let folder = folder.map(|p| p.display().to_string());
-        // tract is third-party code fed with a file from elsewhere: a panic inside it (fuzzing
-        // found `unwrap`s on out-of-range attributes) becomes an error naming the file, and is
-        // not printed as a crash.
-        let translated = quietly(|| -> std::result::Result<_, String> {
-            let onnx = tract_onnx::onnx();
-            let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
-            if !parsed.unresolved_inputs.is_empty() {
-                return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
-            }
-            parsed.model.into_typed().and_then(|m| m.into_decluttered()).map_err(|e| format!("cannot translate the graph: {e:#}"))
-        });
-        let typed = match translated {
-            Ok(r) => r.map_err(&bad)?,
-            Err(payload) => {
-                return Err(bad(format!(
-                    "the ONNX translator failed on this graph (corrupted, or not made by potr3d?): {}",
-                    panic_text(&payload)
-                )))
+        let engine: Box<dyn Engine> = match opts.engine {
+            // The shape every full clip of a crowded video has; its plan is built here.
+            EngineKind::Tract => Box::new(
+                TractEngine::new(&proto, folder.map(|p| p.display().to_string()).as_deref(), [1, info.t_max, info.n_max]).map_err(&bad)?,
+            ),
+            EngineKind::Ort => {
+                let has_external = proto.graph.as_ref().is_some_and(|g| g.initializer.iter().any(|i| !i.external_data.is_empty()));
+                let file = match (has_external, folder) {
+                    (true, Some(f)) => Some(f.join(Path::new(name).file_name().unwrap_or_default())),
+                    _ => None,
+                };
+                Box::new(OrtEngine::new(bytes, file.as_deref(), opts.threads).map_err(|e| bad(e.to_string()))?)
             }
         };
-        // The shape every full clip of a crowded video has; building it here also proves the
-        // graph optimises before the model is handed out.
-        let shape = [1, info.t_max, info.n_max];
-        let plan = plan_for(&typed, shape).map_err(&bad)?;
-        Ok(Model { info, typed, plans: Mutex::new(HashMap::from([(shape, plan)])), path: name.to_string() })
+        Ok(Model { info, engine, path: name.to_string() })
+    }
+
+    /// A model whose runs go to an engine made elsewhere (candle, from the same weights, in
+    /// `potr3d-model`): the file at `path` is read and checked as [`Model::load`] does, and its
+    /// metadata drives everything around the engine. `make` gets that metadata (to check that
+    /// its weights are the file's).
+    pub fn with_engine(path: &Path, make: impl FnOnce(&ModelInfo) -> std::result::Result<Box<dyn Engine>, EngineError>) -> Result<Model> {
+        let name = path.display().to_string();
+        let bad = |problem: String| RuntimeError::Model { path: name.clone(), problem };
+        let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
+        let (_, info) = Self::check_bytes(&bytes, &name, true)?;
+        let engine = make(&info).map_err(|e| bad(e.to_string()))?;
+        Ok(Model { info, engine, path: name })
+    }
+
+    /// The engine's name ("tract", "ort", "candle").
+    pub fn engine_name(&self) -> &'static str {
+        self.engine.name()
     }
 
     /// Every check [`Model::from_bytes`] makes before handing the graph to tract: the protobuf
@@ -272,19 +269,6 @@ impl Model {
         &self.path
     }
 
-    /// The optimised plan for one input shape (built and cached on first use).
-    fn plan(&self, shape: [usize; 3]) -> Result<Arc<TypedRunnableModel>> {
-        if let Some(p) = self.plans.lock().map_err(|_| RuntimeError::Inference("the plan cache is poisoned".into()))?.get(&shape) {
-            return Ok(p.clone());
-        }
-        let plan = plan_for(&self.typed, shape).map_err(RuntimeError::Inference)?;
-        let mut plans = self.plans.lock().map_err(|_| RuntimeError::Inference("the plan cache is poisoned".into()))?;
-        if plans.len() < MAX_CACHED_PLANS {
-            plans.insert(shape, plan.clone());
-        }
-        Ok(plan)
-    }
-
     /// Runs one batch through the graph.
     pub fn run(&self, batch: &InputBatch) -> Result<RunOutput> {
         let k = self.info.joints.len();
@@ -297,44 +281,19 @@ impl Model {
         if batch.b == 0 || batch.n == 0 {
             return Err(RuntimeError::Input("a batch with no items or no persons".into()));
         }
-        let tensor = |shape: &[usize], data: &[f32]| Tensor::from_shape(shape, data).map_err(|e| RuntimeError::Input(format!("{e}")));
-        // By position, in `contract::INPUTS` order.
-        let inputs: TVec<TValue> = tvec![
-            tensor(&batch.keypoints_shape(), &batch.keypoints)?.into(),
-            tensor(&batch.confidence_shape(), &batch.confidence)?.into(),
-            tensor(&[batch.b, 4], &batch.intrinsics)?.into(),
-            tensor(&[batch.b, 2], &batch.image_size)?.into(),
-        ];
-        let plan = self.plan([batch.b, batch.t, batch.n])?;
-        let out = quietly(|| plan.run(inputs))
-            .map_err(|payload| RuntimeError::Inference(format!("tract failed while running the graph: {}", panic_text(&payload))))?
-            .map_err(|e| RuntimeError::Inference(format!("{e:#}")))?;
-        // tract does not enforce declared output shapes (ARCHITECTURE.md, "Facts the code relies on"): check them here.
-        let want = [batch.b, batch.t, batch.n, k, 3];
-        let take = |i: usize| -> Result<Vec<f32>> {
-            let t = out
-                .get(i)
-                .ok_or_else(|| RuntimeError::Inference(format!("the model returned {} outputs, expected {}", out.len(), OUTPUTS.len())))?;
-            if t.shape() != want {
-                return Err(RuntimeError::Inference(format!("output {i} has shape {:?}, expected {want:?}", t.shape())));
+        let out = self.engine.run(batch).map_err(|e| RuntimeError::Inference(e.to_string()))?;
+        let want = batch.b * batch.t * batch.n * k * 3;
+        for (name, v) in [(OUTPUTS[0], &out.joints_cam), (OUTPUTS[1], &out.raw)] {
+            if v.len() != want {
+                return Err(RuntimeError::Inference(format!(
+                    "the {} engine returned {} values for {name}, expected {want}",
+                    self.engine.name(),
+                    v.len()
+                )));
             }
-            let v = t.to_plain_array_view::<f32>().map_err(|e| RuntimeError::Inference(format!("{e}")))?;
-            Ok(v.iter().copied().collect())
-        };
-        // By position, in `contract::OUTPUTS` order.
-        Ok(RunOutput { joints_cam: take(0)?, raw: take(1)? })
+        }
+        Ok(out)
     }
-}
-
-/// The outputs of [`Model::run`], each [B, T, N, K, 3] row-major (the batch's shape).
-#[derive(Debug, Clone, PartialEq)]
-pub struct RunOutput {
-    /// Every joint in metres, in camera space (x right, y down, z forward): graph output
-    /// `joints_cam`.
-    pub joints_cam: Vec<f32>,
-    /// The head's output (root: screen x, screen y, depth / (2 fx / width); others: metric
-    /// offset from the root): graph output `raw`.
-    pub raw: Vec<f32>,
 }
 
 /// An initializer's dims must be non-negative, not absurd, and agree with the data it carries, so
@@ -395,7 +354,7 @@ thread_local! {
 /// Runs `f`, turning a panic into `Err(payload)` without printing it: the panic hook in place
 /// (the default one, a test harness's or a fuzzer's) is skipped on this thread only, and only
 /// while `f` runs.
-fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
+pub(crate) fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
     static HOOK: std::sync::Once = std::sync::Once::new();
     HOOK.call_once(|| {
         let previous = std::panic::take_hook();
@@ -412,7 +371,7 @@ fn quietly<T>(f: impl FnOnce() -> T) -> std::thread::Result<T> {
 }
 
 /// The message of a caught panic.
-fn panic_text(payload: &Box<dyn std::any::Any + Send>) -> &str {
+pub(crate) fn panic_text(payload: &Box<dyn std::any::Any + Send>) -> &str {
     let text = payload
         .downcast_ref::<String>()
         .map(String::as_str)
