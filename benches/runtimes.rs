@@ -30,6 +30,8 @@ struct Args {
     quick: bool,
     profile: bool,
     memory_only: bool,
+    /// Only the one-clip table, at 1 thread.
+    clip_only: bool,
     /// Single-input ONNX files to time in tract and onnxruntime (graph-form experiments).
     time_files: Vec<PathBuf>,
 }
@@ -43,6 +45,7 @@ fn parse_args() -> Result<Args> {
         quick: false,
         profile: false,
         memory_only: false,
+        clip_only: false,
         time_files: vec![],
     };
     let mut it = std::env::args().skip(1);
@@ -53,10 +56,11 @@ fn parse_args() -> Result<Args> {
             "--quick" => a.quick = true,
             "--profile" => a.profile = true,
             "--memory-only" => a.memory_only = true,
+            "--clip-only" => a.clip_only = true,
             "--time-file" => a.time_files.push(it.next().context("--time-file needs a path")?.into()),
             "--bench" => {} // passed by cargo bench
             other => {
-                bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile, --memory-only, --time-file PATH")
+                bail!("unknown argument {other}; expected --model PATH, --runs N, --quick, --profile, --memory-only, --clip-only, --time-file PATH")
             }
         }
     }
@@ -107,7 +111,26 @@ fn tract_executor(threads: usize) -> Executor {
 /// for arbitrary clips) or concretised to one input shape before optimisation, after the named
 /// tract model transforms (e.g. tract-transformers' "detect_sdpa").
 fn tract_plan(path: &Path, shape: Option<(usize, usize, usize, usize)>, transforms: &[&str]) -> Result<std::sync::Arc<TypedRunnableModel>> {
-    let mut m = tract_onnx::onnx().model_for_path(path)?;
+    tract_plan_of(tract_onnx::onnx().model_for_path(path)?, shape, transforms)
+}
+
+/// [`tract_plan`] of the graph with its transformer blocks fused as the runtime fuses them
+/// (`potr3d_runtime::fused`), and how many were.
+fn tract_fused_plan(path: &Path, shape: Option<(usize, usize, usize, usize)>) -> Result<(std::sync::Arc<TypedRunnableModel>, usize)> {
+    use prost::Message;
+    let mut proto = pb::ModelProto::decode(std::fs::read(path)?.as_slice())?;
+    let fused = potr3d_runtime::fused::fuse_blocks(&mut proto);
+    let mut onnx = tract_onnx::onnx();
+    potr3d_runtime::fused::register(&mut onnx);
+    let folder = path.parent().map(|p| p.display().to_string());
+    Ok((tract_plan_of(onnx.parse(&proto, folder.as_deref())?.model, shape, &[])?, fused))
+}
+
+fn tract_plan_of(
+    mut m: InferenceModel,
+    shape: Option<(usize, usize, usize, usize)>,
+    transforms: &[&str],
+) -> Result<std::sync::Arc<TypedRunnableModel>> {
     if let Some((b, t, n, k)) = shape {
         m = m
             .with_input_fact(0, f32::fact([b, t, n, k, 2]).into())?
@@ -245,6 +268,8 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
     let mut rows = vec![];
     let shape = Some((batch.b, batch.t, batch.n, batch.k));
     let concrete = tract_plan(onnx, shape, &[])?;
+    let (fused, blocks) = tract_fused_plan(onnx, shape)?;
+    let fused_engine = format!("tract, shape concretised, {blocks} blocks fused");
     let symbolic = if with_symbolic { Some(tract_plan(onnx, None, &[])?) } else { None };
     let inputs = tract_inputs(batch)?;
     for &th in threads {
@@ -270,6 +295,14 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
             })
         })?;
         rows.push(Row { engine: "tract, shape concretised".into(), threads: th, stats: s });
+        // The fused op runs on the calling thread whatever the executor.
+        let s = multithread_tract_scope(tract_executor(th), || {
+            time_runs(warmup, runs, || {
+                let _: () = drop(fused.run(inputs.clone())?);
+                Ok(())
+            })
+        })?;
+        rows.push(Row { engine: fused_engine.clone(), threads: th, stats: s });
         if with_symbolic {
             // Four clips in one run (B=4), timed per clip: what batching windows would buy.
             let b4 = stack4(batch);
@@ -282,6 +315,18 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
                 })
             })?;
             rows.push(Row { engine: "tract, concretised, B=4 (per clip)".into(), threads: th, stats: per_clip(s, 4) });
+            let (fused4, _) = tract_fused_plan(onnx, Some((4, batch.t, batch.n, batch.k)))?;
+            let s = multithread_tract_scope(tract_executor(th), || {
+                time_runs(warmup, runs, || {
+                    let _: () = drop(fused4.run(in4.clone())?);
+                    Ok(())
+                })
+            })?;
+            rows.push(Row {
+                engine: format!("tract, concretised, {blocks} blocks fused, B=4 (per clip)"),
+                threads: th,
+                stats: per_clip(s, 4),
+            });
             let mut ort = common::OrtModel::load(onnx, th);
             let s = time_runs(warmup, runs, || {
                 drop(ort.run(&b4));
@@ -295,7 +340,8 @@ fn engines(args: &Args, onnx: &Path, lifter: &Lifter, batch: &InputBatch, thread
                     Ok(())
                 })
             })?;
-            rows.push(Row { engine: "tract via potr3d-runtime (plan per shape)".into(), threads: th, stats: s });
+            let how = if model.fused_blocks() > 0 { format!("{} blocks fused", model.fused_blocks()) } else { "unfused".into() };
+            rows.push(Row { engine: format!("tract via potr3d-runtime (plan per shape, {how})"), threads: th, stats: s });
         }
         let mut ort = common::OrtModel::load(onnx, th);
         let s = time_runs(warmup, runs, || {
@@ -452,10 +498,14 @@ fn main() -> Result<()> {
             println!("\ntransforms: {transforms:?}");
             profile_tract(&plan, &tract_inputs(&batch)?, args.runs)?;
         }
+        let (plan, blocks) = tract_fused_plan(&args.model, Some((1, cfg.t_max, n, k)))?;
+        println!("\n{blocks} transformer blocks fused (potr3d_runtime::fused)");
+        profile_tract(&plan, &tract_inputs(&batch)?, args.runs)?;
         return Ok(());
     }
     let flops = cfg.flops_per_clip(cfg.t_max, n) as f64;
-    let rows = engines(&args, &args.model, &lifter, &batch, &[1, 2], true)?;
+    let threads: &[usize] = if args.clip_only { &[1] } else { &[1, 2] };
+    let rows = engines(&args, &args.model, &lifter, &batch, threads, true)?;
     println!("\n## One clip, B=1 T={} N={n} ({:.3} GFLOP per clip)\n", cfg.t_max, flops * 1e-9);
     println!("| engine | threads | median ms | min ms | max ms | frames/s | GFLOP/s | of matmul peak | / onnxruntime |");
     println!("|---|---|---|---|---|---|---|---|---|");
@@ -476,20 +526,26 @@ fn main() -> Result<()> {
             r.stats.median / ort
         );
     }
+    if args.clip_only {
+        return Ok(());
+    }
 
     // 3. Latency against N (the graph is symbolic in N; beyond N_max the weights are the
     // shipped ones, only the speed is of interest) and against T (a T_max=243 model with random
     // weights, since the shipped model's temporal encoding stops at its T_max).
     let scaling = |title: &str, label: &str, cases: Vec<(usize, PathBuf, Lifter, InputBatch)>| -> Result<()> {
         println!("\n## {title} (1 thread, median ms; tract concretised)\n");
-        println!("| {label} | candle | tract | onnxruntime | tract / onnxruntime | tract GFLOP/s |");
-        println!("|---|---|---|---|---|---|");
+        println!(
+            "| {label} | candle | tract | tract, fused blocks | onnxruntime | tract / onnxruntime | fused / onnxruntime | tract GFLOP/s |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
         for (x, onnx, lifter, b) in cases {
             let rows = engines(&args, &onnx, &lifter, &b, &[1], false)?;
             let get = |e: &str| rows.iter().find(|r| r.engine == e).map(|r| r.stats.median).unwrap_or(f64::NAN);
             let (c, t, o) = (get("candle forward"), get("tract, shape concretised"), get("onnxruntime"));
+            let fu = rows.iter().find(|r| r.engine.contains("blocks fused")).map(|r| r.stats.median).unwrap_or(f64::NAN);
             let f = lifter.cfg.flops_per_clip(b.t, b.n) as f64;
-            println!("| {x} | {} | {} | {} | {:.2} | {:.1} |", ms(c), ms(t), ms(o), t / o, f / t * 1e-9);
+            println!("| {x} | {} | {} | {} | {} | {:.2} | {:.2} | {:.1} |", ms(c), ms(t), ms(fu), ms(o), t / o, fu / o, f / t * 1e-9);
         }
         Ok(())
     };

@@ -19,7 +19,8 @@ fn dependency_names(package: &str) -> Vec<String> {
 
 /// The arrows that must never exist: (crate, crates it must not reach).
 const FORBIDDEN: &[(&str, &[&str])] = &[
-    ("potr3d-runtime", &["candle-core", "candle-nn", "potr3d-model", "potr3d-kernels", "potr3d-train", "potr3d-export"]),
+    // The runtime uses potr3d-kernels' candle-free inference forward (`default-features = false`).
+    ("potr3d-runtime", &["candle-core", "candle-nn", "potr3d-model", "potr3d-train", "potr3d-export"]),
     (
         "potr3d-core",
         &[

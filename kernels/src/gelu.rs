@@ -11,13 +11,17 @@ pub use crate::fault::GeluFault;
 use crate::fault::GeluFault;
 use crate::par::{for_parts, OutPtr};
 use crate::simd::{self, multiversion};
+#[cfg(feature = "candle")]
 use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+#[cfg(feature = "candle")]
 use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
+#[cfg(feature = "candle")]
 const NAME: &str = "fast-gelu-erf";
 const MIN_ITEMS: usize = 1 << 16;
 const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
 
+#[cfg(feature = "candle")]
 struct GeluOp {
     fault: GeluFault,
 }
@@ -40,6 +44,7 @@ multiversion! {
     }
 }
 
+#[cfg(feature = "candle")]
 impl CustomOp1 for GeluOp {
     fn name(&self) -> &'static str {
         NAME
@@ -77,16 +82,18 @@ impl CustomOp1 for GeluOp {
 }
 
 /// Exact GELU, `0.5 x (1 + erf(x / sqrt 2))`, with a backward. f32 on the CPU only.
+#[cfg(feature = "candle")]
 pub fn gelu_erf(x: &Tensor) -> Result<Tensor> {
     apply(x, GeluFault::None)
 }
 
 /// `gelu_erf` with a deliberately wrong backward (tests' negative controls only).
-#[cfg(feature = "fault-injection")]
+#[cfg(all(feature = "fault-injection", feature = "candle"))]
 pub fn gelu_erf_with_fault(x: &Tensor, fault: GeluFault) -> Result<Tensor> {
     apply(x, fault)
 }
 
+#[cfg(feature = "candle")]
 fn apply(x: &Tensor, fault: GeluFault) -> Result<Tensor> {
     check_cpu_f32(NAME, x)?;
     x.contiguous()?.apply_op1(GeluOp { fault })

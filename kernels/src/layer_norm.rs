@@ -18,13 +18,17 @@ pub use crate::fault::LnFault;
 use crate::fault::LnFault;
 use crate::par::{for_parts, parts_for, OutPtr};
 use crate::simd::{self, multiversion};
+#[cfg(feature = "candle")]
 use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+#[cfg(feature = "candle")]
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
+#[cfg(feature = "candle")]
 const NAME: &str = "fast-layer-norm";
 /// Rows per thread below which a single thread does the whole op.
 const MIN_ROWS: usize = 2048;
 
+#[cfg(feature = "candle")]
 struct LayerNormOp {
     eps: f32,
     fault: LnFault,
@@ -138,6 +142,7 @@ pub(crate) fn backward_par(
     }
 }
 
+#[cfg(feature = "candle")]
 fn check_params(c: usize, gamma: usize, beta: usize) -> Result<()> {
     if gamma != c || beta != c {
         bail!("{NAME}: gamma ({gamma}) and beta ({beta}) must match the last axis ({c})");
@@ -145,6 +150,7 @@ fn check_params(c: usize, gamma: usize, beta: usize) -> Result<()> {
     Ok(())
 }
 
+#[cfg(feature = "candle")]
 impl CustomOp3 for LayerNormOp {
     fn name(&self) -> &'static str {
         NAME
@@ -193,16 +199,18 @@ impl CustomOp3 for LayerNormOp {
 
 /// LayerNorm of `x` over its last axis: `(x - mean) / sqrt(var + eps) * gamma + beta`, with
 /// gradients for x, gamma and beta. f32 on the CPU only.
+#[cfg(feature = "candle")]
 pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
     apply(x, gamma, beta, eps, LnFault::None)
 }
 
 /// `layer_norm` with a deliberately wrong backward (tests' negative controls only).
-#[cfg(feature = "fault-injection")]
+#[cfg(all(feature = "fault-injection", feature = "candle"))]
 pub fn layer_norm_with_fault(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64, fault: LnFault) -> Result<Tensor> {
     apply(x, gamma, beta, eps, fault)
 }
 
+#[cfg(feature = "candle")]
 fn apply(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64, fault: LnFault) -> Result<Tensor> {
     for t in [x, gamma, beta] {
         check_cpu_f32(NAME, t)?;

@@ -9,23 +9,35 @@
 //! ops into the lifter's graph (and falls back to the reference composition where they do not
 //! apply). Only f32 tensors on the CPU are supported; anything else is a candle error.
 
+// Without candle only the inference forward uses the slice kernels; the backward kernels stay
+// compiled (they are shared with the training ops) but unused.
+#![cfg_attr(not(feature = "candle"), allow(dead_code, unused_imports))]
+
 pub mod attention;
+#[cfg(feature = "candle")]
 pub mod block;
 mod fault;
 pub mod gelu;
 #[cfg(target_arch = "x86_64")]
 mod gemm_avx2;
+pub mod infer;
 pub mod layer_norm;
 pub mod linear;
 pub mod mask;
 pub mod par;
 pub mod pool;
 pub mod prof;
+#[cfg(feature = "candle")]
 pub mod rows;
 pub(crate) mod simd;
+#[cfg(feature = "candle")]
 mod storage;
 
+#[cfg(feature = "candle")]
 pub use attention::{attention, attention_packed};
+#[cfg(feature = "candle")]
 pub use gelu::gelu_erf;
+#[cfg(feature = "candle")]
 pub use layer_norm::layer_norm;
+#[cfg(feature = "candle")]
 pub use linear::linear;

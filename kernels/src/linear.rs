@@ -19,19 +19,25 @@ pub use crate::fault::LinearFault;
 use crate::fault::LinearFault;
 use crate::par::{for_parts, parts_for, OutPtr};
 use crate::simd::multiversion;
+#[cfg(feature = "candle")]
 use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+#[cfg(feature = "candle")]
 use candle_core::backend::BackendStorage;
+#[cfg(feature = "candle")]
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
+#[cfg(feature = "candle")]
 const NAME: &str = "fast-linear";
 const MIN_ROWS: usize = 2048;
 
+#[cfg(feature = "candle")]
 struct LinearOp {
     fault: LinearFault,
     /// Use candle's matmul even where the AVX2 kernels apply (tests).
     portable: bool,
 }
 
+#[cfg(feature = "candle")]
 impl LinearOp {
     /// Whether the AVX2 kernels run for a product whose vector dimension is `n`.
     fn kernel(&self, n: usize) -> bool {
@@ -131,6 +137,7 @@ multiversion! {
     }
 }
 
+#[cfg(feature = "candle")]
 fn dims_of(x: &[usize], w: &[usize], b: usize) -> Result<(usize, usize)> {
     let (inp, out) = match (x.last(), w) {
         (Some(&i), &[o, wi]) if wi == i => (i, o),
@@ -142,6 +149,7 @@ fn dims_of(x: &[usize], w: &[usize], b: usize) -> Result<(usize, usize)> {
     Ok((inp, out))
 }
 
+#[cfg(feature = "candle")]
 impl CustomOp3 for LinearOp {
     fn name(&self) -> &'static str {
         NAME
@@ -229,16 +237,18 @@ impl CustomOp3 for LinearOp {
 
 /// `x W^T + b` over the last axis of `x` (`W` stored [out, in], as candle's `Linear`), with
 /// gradients for x, W and b. f32 on the CPU only.
+#[cfg(feature = "candle")]
 pub fn linear(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
     apply(x, weight, bias, LinearFault::None, false)
 }
 
 /// `linear` with a deliberately wrong backward and/or candle's matmul forced (tests only).
-#[cfg(feature = "fault-injection")]
+#[cfg(all(feature = "fault-injection", feature = "candle"))]
 pub fn linear_with_fault(x: &Tensor, weight: &Tensor, bias: &Tensor, fault: LinearFault, portable: bool) -> Result<Tensor> {
     apply(x, weight, bias, fault, portable)
 }
 
+#[cfg(feature = "candle")]
 fn apply(x: &Tensor, weight: &Tensor, bias: &Tensor, fault: LinearFault, portable: bool) -> Result<Tensor> {
     for t in [x, weight, bias] {
         check_cpu_f32(NAME, t)?;

@@ -8,6 +8,7 @@
 //! What it accepts (metadata keys, format version, opsets, ops, input and output names) is
 //! [`potr3d_core::contract`], which the exporter writes.
 
+pub mod fused;
 mod lift;
 mod lift_file;
 
@@ -67,6 +68,28 @@ pub struct Model {
     typed: TypedModel,
     plans: Mutex<HashMap<[usize; 3], Arc<TypedRunnableModel>>>,
     path: String,
+    fused_blocks: usize,
+}
+
+/// How [`Model::load_with`] builds the tract graph.
+#[derive(Debug, Clone, Copy)]
+pub struct LoadOptions {
+    /// Replace each transformer block by one fused node ([`fused`]); the default is on unless
+    /// `POTR3D_TRACT_FUSION=0`, and only where the kernels run (AVX2 + FMA).
+    pub fuse_blocks: bool,
+    /// A deliberately wrong fusion (tests' negative controls).
+    #[cfg(feature = "fault-injection")]
+    pub fault: fused::Fault,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            fuse_blocks: fused::enabled_by_default(),
+            #[cfg(feature = "fault-injection")]
+            fault: fused::Fault::None,
+        }
+    }
 }
 
 /// Plans kept per model; beyond this, a new shape's plan is built for the call and dropped.
@@ -107,6 +130,11 @@ impl Model {
     /// potr3d models, use ops or opsets the exporter does not emit, or point their external data
     /// outside the model's folder.
     pub fn load(path: &Path) -> Result<Model> {
+        Self::load_with(path, LoadOptions::default())
+    }
+
+    /// [`Model::load`] with explicit options.
+    pub fn load_with(path: &Path, options: LoadOptions) -> Result<Model> {
         let name = path.display().to_string();
         let bad = |problem: String| RuntimeError::Model { path: name.clone(), problem };
         let len = std::fs::metadata(path).map_err(|e| bad(format!("cannot read: {e}")))?.len();
@@ -118,21 +146,32 @@ impl Model {
             Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
             _ => std::path::PathBuf::from("."),
         };
-        Self::from_bytes(&bytes, &name, Some(&folder))
+        Self::from_bytes_with(&bytes, &name, Some(&folder), options)
     }
 
     /// [`Model::load`] from the bytes of a model file; `name` names it in errors. External data
     /// is read from `folder` (and must stay inside it); with `folder` `None` a model with
     /// external data is refused.
     pub fn from_bytes(bytes: &[u8], name: &str, folder: Option<&Path>) -> Result<Model> {
+        Self::from_bytes_with(bytes, name, folder, LoadOptions::default())
+    }
+
+    /// [`Model::from_bytes`] with explicit options.
+    pub fn from_bytes_with(bytes: &[u8], name: &str, folder: Option<&Path>, options: LoadOptions) -> Result<Model> {
         let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
-        let (proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
+        let (mut proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
+        // After the checks: the fused nodes are ours, not the file's.
+        #[cfg(feature = "fault-injection")]
+        let fused_blocks = if options.fuse_blocks { fused::fuse_blocks_with_fault(&mut proto, options.fault) } else { 0 };
+        #[cfg(not(feature = "fault-injection"))]
+        let fused_blocks = if options.fuse_blocks { fused::fuse_blocks(&mut proto) } else { 0 };
         let folder = folder.map(|p| p.display().to_string());
         // tract is third-party code fed with a file from elsewhere: a panic inside it (fuzzing
         // found `unwrap`s on out-of-range attributes) becomes an error naming the file, and is
         // not printed as a crash.
         let translated = quietly(|| -> std::result::Result<_, String> {
-            let onnx = tract_onnx::onnx();
+            let mut onnx = tract_onnx::onnx();
+            fused::register(&mut onnx);
             let parsed = onnx.parse(&proto, folder.as_deref()).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
             if !parsed.unresolved_inputs.is_empty() {
                 return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
@@ -152,7 +191,7 @@ impl Model {
         // graph optimises before the model is handed out.
         let shape = [1, info.t_max, info.n_max];
         let plan = plan_for(&typed, shape).map_err(&bad)?;
-        Ok(Model { info, typed, plans: Mutex::new(HashMap::from([(shape, plan)])), path: name.to_string() })
+        Ok(Model { info, typed, plans: Mutex::new(HashMap::from([(shape, plan)])), path: name.to_string(), fused_blocks })
     }
 
     /// Every check [`Model::from_bytes`] makes before handing the graph to tract: the protobuf
@@ -270,6 +309,11 @@ impl Model {
 
     pub fn path(&self) -> &str {
         &self.path
+    }
+
+    /// How many transformer blocks run as one fused node (0: the plain graph).
+    pub fn fused_blocks(&self) -> usize {
+        self.fused_blocks
     }
 
     /// The optimised plan for one input shape (built and cached on first use).

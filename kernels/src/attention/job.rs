@@ -4,9 +4,11 @@
 //! other or on the op that dispatches between them.
 
 use crate::fault::AttnFault;
+#[cfg(feature = "candle")]
 use candle_core::{bail, CpuStorage, Result, Storage, Tensor};
 
 /// The op's name, as candle and the error messages show it.
+#[cfg(feature = "candle")]
 pub(crate) const NAME: &str = "fast-attention";
 /// Keys are padded to a multiple of this (two AVX2 registers).
 pub(crate) const W: usize = 16;
@@ -45,10 +47,9 @@ impl Geometry {
     }
 }
 
-/// The bias as a strided view over the scores [outer..., H, S, S].
+/// Where the bias's values for the scores [outer..., H, S, S] are: an offset per outer index and
+/// the strides over heads, queries and keys (0 along broadcast axes).
 pub(crate) struct BiasSpec {
-    /// `bias` broadcast to the scores' shape (shares the bias's storage).
-    view: Tensor,
     pub outer_offsets: Vec<usize>,
     pub sh: usize,
     pub si: usize,
@@ -56,14 +57,8 @@ pub(crate) struct BiasSpec {
 }
 
 impl BiasSpec {
-    pub(crate) fn new(bias: &Tensor, lead: &[usize], geo: &Geometry) -> Result<Self> {
-        let mut scores: Vec<usize> = lead.to_vec();
-        scores.extend([geo.heads, geo.seq, geo.seq]);
-        let view = bias.detach().broadcast_as(scores.as_slice())?;
-        let (start, strides) = {
-            let l = view.layout();
-            (l.start_offset(), l.stride().to_vec())
-        };
+    /// From the offset of the first value and one stride per axis of [lead..., H, S, S].
+    pub(crate) fn from_strides(lead: &[usize], start: usize, strides: &[usize], geo: &Geometry) -> Self {
         let nl = lead.len();
         let mut outer_offsets = Vec::with_capacity(geo.outer);
         for b in 0..geo.outer {
@@ -74,7 +69,28 @@ impl BiasSpec {
             }
             outer_offsets.push(off);
         }
-        Ok(BiasSpec { view, outer_offsets, sh: strides[nl], si: strides[nl + 1], sj: strides[nl + 2] })
+        BiasSpec { outer_offsets, sh: strides[nl], si: strides[nl + 1], sj: strides[nl + 2] }
+    }
+}
+
+/// A candle bias broadcast to the scores' shape (sharing the bias's storage), and its strides.
+#[cfg(feature = "candle")]
+pub(crate) struct CandleBias {
+    view: Tensor,
+    pub spec: BiasSpec,
+}
+
+#[cfg(feature = "candle")]
+impl CandleBias {
+    pub(crate) fn new(bias: &Tensor, lead: &[usize], geo: &Geometry) -> Result<Self> {
+        let mut scores: Vec<usize> = lead.to_vec();
+        scores.extend([geo.heads, geo.seq, geo.seq]);
+        let view = bias.detach().broadcast_as(scores.as_slice())?;
+        let (start, strides) = {
+            let l = view.layout();
+            (l.start_offset(), l.stride().to_vec())
+        };
+        Ok(CandleBias { spec: BiasSpec::from_strides(lead, start, &strides, geo), view })
     }
 }
 
@@ -139,16 +155,17 @@ pub(crate) struct Job<'a> {
 }
 
 /// Runs `f` with the bias's rows (its storage read-locked meanwhile), or with `None`.
-pub(crate) fn with_bias_rows(bias: Option<&BiasSpec>, f: impl FnOnce(Option<&BiasRows>)) -> Result<()> {
+#[cfg(feature = "candle")]
+pub(crate) fn with_bias_rows<R>(bias: Option<&CandleBias>, f: impl FnOnce(Option<&BiasRows>) -> R) -> Result<R> {
     let guard = bias.map(|b| b.view.storage_and_layout().0);
     let rows = match (bias, bias_data(&guard)?) {
-        (Some(spec), Some(data)) => Some(BiasRows { data, spec }),
+        (Some(b), Some(data)) => Some(BiasRows { data, spec: &b.spec }),
         _ => None,
     };
-    f(rows.as_ref());
-    Ok(())
+    Ok(f(rows.as_ref()))
 }
 
+#[cfg(feature = "candle")]
 fn bias_data<'a>(guard: &'a Option<candle_core::StorageRef<'a>>) -> Result<Option<&'a [f32]>> {
     match guard.as_deref() {
         None => Ok(None),

@@ -34,8 +34,10 @@ mod avx2;
 mod job;
 mod scalar;
 
-use job::{with_bias_rows, Job, Scratch, NAME};
-pub(crate) use job::{BiasSpec, Geometry, Packing};
+#[cfg(feature = "candle")]
+use job::{with_bias_rows, CandleBias, NAME};
+pub(crate) use job::{BiasRows, BiasSpec, Geometry, Packing};
+use job::{Job, Scratch};
 
 #[cfg(feature = "fault-injection")]
 pub use crate::fault::AttnFault;
@@ -43,15 +45,18 @@ pub use crate::fault::AttnFault;
 use crate::fault::AttnFault;
 use crate::par::{for_parts, OutPtr};
 use crate::simd;
+#[cfg(feature = "candle")]
 use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
+#[cfg(feature = "candle")]
 use candle_core::{bail, CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 
 /// Outer blocks per thread below which one thread does the whole op.
 const MIN_OUTER: usize = 4;
 
+#[cfg(feature = "candle")]
 struct AttentionOp {
     geo: Geometry,
-    bias: Option<BiasSpec>,
+    bias: Option<CandleBias>,
     fault: AttnFault,
     /// Use the portable kernels even where the AVX2 ones apply (tests).
     portable: bool,
@@ -99,17 +104,17 @@ fn run_bwd<const DH: usize>(job: &Job, dout: &[f32], dq: &mut [f32], dk: &mut [f
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn forward_all(
     geo: Geometry,
-    bias: Option<&BiasSpec>,
+    rows: Option<&BiasRows>,
     fault: AttnFault,
     portable: bool,
     q: &[f32],
     k: &[f32],
     v: &[f32],
     out: &mut [f32],
-) -> Result<()> {
+) {
     let blk = geo.block();
     let scale = 1.0 / (geo.dh as f32).sqrt();
-    with_bias_rows(bias, |rows| {
+    {
         let oo = OutPtr::new(out);
         for_parts(geo.outer, MIN_OUTER, |_, r| {
             let mut sc = Scratch::new(&geo);
@@ -121,14 +126,14 @@ pub(crate) fn forward_all(
                 dispatch_dh!(geo.dh, run_fwd, &job, o, &mut sc, portable);
             }
         });
-    })
+    }
 }
 
 /// The backward over every outer block: `dq`, `dk`, `dv` from `dout` (same layout as q).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn backward_all(
     geo: Geometry,
-    bias: Option<&BiasSpec>,
+    rows: Option<&BiasRows>,
     fault: AttnFault,
     portable: bool,
     (q, k, v): (&[f32], &[f32], &[f32]),
@@ -136,10 +141,10 @@ pub(crate) fn backward_all(
     dq: &mut [f32],
     dk: &mut [f32],
     dv: &mut [f32],
-) -> Result<()> {
+) {
     let blk = geo.block();
     let scale = 1.0 / (geo.dh as f32).sqrt();
-    with_bias_rows(bias, |rows| {
+    {
         let (oq, ok, ov) = (OutPtr::new(dq), OutPtr::new(dk), OutPtr::new(dv));
         for_parts(geo.outer, MIN_OUTER, |_, r| {
             let mut sc = Scratch::new(&geo);
@@ -151,7 +156,7 @@ pub(crate) fn backward_all(
                 dispatch_dh!(geo.dh, run_bwd, &job, &dout[s.clone()], a, bb, c, &mut sc, portable);
             }
         });
-    })
+    }
 }
 
 /// Head dims the fused kernel is compiled for.
@@ -159,6 +164,7 @@ pub fn supported_head_dim(dh: usize) -> bool {
     matches!(dh, 1 | 2 | 4 | 8 | 16 | 32 | 64)
 }
 
+#[cfg(feature = "candle")]
 impl CustomOp3 for AttentionOp {
     fn name(&self) -> &'static str {
         NAME
@@ -176,7 +182,7 @@ impl CustomOp3 for AttentionOp {
         let _timer = crate::prof::timer(crate::prof::Slot::AttentionFwd);
         let (q, k, v) = (cpu_f32(NAME, s1, l1)?, cpu_f32(NAME, s2, l2)?, cpu_f32(NAME, s3, l3)?);
         let mut y = vec![0f32; q.len()];
-        forward_all(self.geo, self.bias.as_ref(), self.fault, self.portable, q, k, v, &mut y)?;
+        with_bias_rows(self.bias.as_ref(), |rows| forward_all(self.geo, rows, self.fault, self.portable, q, k, v, &mut y))?;
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
@@ -193,23 +199,26 @@ impl CustomOp3 for AttentionOp {
         let (qg, kg, vg, gg) = (F32Guard::new(NAME, q)?, F32Guard::new(NAME, k)?, F32Guard::new(NAME, v)?, F32Guard::new(NAME, &grad)?);
         let n = qg.slice().len();
         let (mut dq, mut dk, mut dv) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
-        backward_all(
-            self.geo,
-            self.bias.as_ref(),
-            self.fault,
-            self.portable,
-            (qg.slice(), kg.slice(), vg.slice()),
-            gg.slice(),
-            &mut dq,
-            &mut dk,
-            &mut dv,
-        )?;
+        with_bias_rows(self.bias.as_ref(), |rows| {
+            backward_all(
+                self.geo,
+                rows,
+                self.fault,
+                self.portable,
+                (qg.slice(), kg.slice(), vg.slice()),
+                gg.slice(),
+                &mut dq,
+                &mut dk,
+                &mut dv,
+            )
+        })?;
         drop((qg, kg, vg, gg));
         let dims = q.dims();
         Ok((Some(tensor(dq, dims)?), Some(tensor(dk, dims)?), Some(tensor(dv, dims)?)))
     }
 }
 
+#[cfg(feature = "candle")]
 fn apply(
     q: &Tensor,
     k: &Tensor,
@@ -258,17 +267,19 @@ fn apply(
     if !supported_head_dim(geo.dh) {
         bail!("{NAME}: head dim {} is not one of 1, 2, 4, 8, 16, 32, 64", geo.dh);
     }
-    let bias = bias.map(|b| BiasSpec::new(b, lead, &geo)).transpose()?;
+    let bias = bias.map(|b| CandleBias::new(b, lead, &geo)).transpose()?;
     let (q, k, v) = (q.contiguous()?, k.contiguous()?, v.contiguous()?);
     q.apply_op3(&k, &v, AttentionOp { geo, bias, fault, portable })
 }
 
+#[cfg(feature = "candle")]
 /// `softmax(q k^T / sqrt(dh) + bias) v` for q, k, v of shape `[..., H, S, dh]`; the bias
 /// broadcasts to `[..., H, S, S]` and gets no gradient. f32 on the CPU only.
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
     apply(q, k, v, bias, None, AttnFault::None, false)
 }
 
+#[cfg(feature = "candle")]
 /// The same for q, k, v of shape `[..., S, H * dh]` (heads interleaved in the last axis, as a
 /// linear layer writes them), returning `[..., S, H * dh]`: exactly the reference's split heads,
 /// attend, merge heads, without the copies.
@@ -278,7 +289,7 @@ pub fn attention_packed(q: &Tensor, k: &Tensor, v: &Tensor, bias: Option<&Tensor
 
 /// [`attention`] (`heads = None`) or [`attention_packed`] with a deliberately wrong backward
 /// and/or the portable kernels forced (tests only).
-#[cfg(feature = "fault-injection")]
+#[cfg(all(feature = "fault-injection", feature = "candle"))]
 pub fn attention_with_fault(
     q: &Tensor,
     k: &Tensor,

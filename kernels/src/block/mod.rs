@@ -37,7 +37,7 @@
 
 mod passes;
 
-use crate::attention::{self, BiasSpec, Geometry, Packing};
+use crate::attention::{self, with_bias_rows, CandleBias, Geometry, Packing};
 #[cfg(feature = "fault-injection")]
 pub use crate::fault::BlockFault;
 #[cfg(not(feature = "fault-injection"))]
@@ -48,19 +48,11 @@ use crate::storage::{check_cpu_f32, cpu_f32, tensor, F32Guard};
 use crate::{gelu, layer_norm, linear, pool};
 use candle_core::{bail, CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
 use passes::{add_into, elementwise, masked, residual, SeqAxes};
-use std::ops::Range;
 use std::sync::Mutex;
 
 const NAME: &str = "fast-block";
 
-/// Static sizes of a block.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BlockShape {
-    pub dim: usize,
-    pub hidden: usize,
-    pub heads: usize,
-    pub eps: f32,
-}
+pub use crate::infer::BlockShape;
 
 /// The parameters in the order `flat_params` concatenates them.
 #[derive(Debug, Clone, Copy)]
@@ -82,38 +74,7 @@ enum P {
     W2,
     B2,
 }
-const PARTS: usize = 16;
-
-impl BlockShape {
-    fn sizes(&self) -> [usize; PARTS] {
-        let (d, h) = (self.dim, self.hidden);
-        [d, d, d * d, d, d * d, d, d * d, d, d * d, d, d, d, h * d, h, d * h, d]
-    }
-
-    fn ranges(&self) -> [Range<usize>; PARTS] {
-        let mut start = 0;
-        self.sizes().map(|n| {
-            start += n;
-            start - n..start
-        })
-    }
-
-    /// Length of the flat parameter vector.
-    pub fn param_len(&self) -> usize {
-        self.sizes().iter().sum()
-    }
-
-    /// Whether the fused block runs on this CPU for these sizes.
-    pub fn supported(&self) -> bool {
-        crate::simd::has_avx2_fma()
-            && cfg!(target_arch = "x86_64")
-            && self.dim % 8 == 0
-            && self.hidden % 8 == 0
-            && self.heads > 0
-            && self.dim % self.heads == 0
-            && attention::supported_head_dim(self.dim / self.heads)
-    }
-}
+use crate::infer::PARTS;
 
 /// The 16 parameters (LN1 gamma, beta; q, k, v, out weight and bias; LN2 gamma, beta; fc1 and
 /// fc2 weight and bias, weights stored [out, in]) flattened and concatenated.
@@ -155,7 +116,7 @@ struct BlockOp {
     /// The input viewed as [outer, S, inner, D] with attention over S; with inner > 1 the
     /// block runs on a copy permuted to [outer, inner, S, D] (SJTT on [B, T, N, K, D]).
     axes: SeqAxes,
-    bias: Option<BiasSpec>,
+    bias: Option<CandleBias>,
     /// Per element of the attention and the MLP branch: dropout times drop-path multiplier;
     /// `None` is all ones.
     masks: [Option<Vec<f32>>; 2],
@@ -182,11 +143,13 @@ impl BlockOp {
     }
 
     fn attend(&self, q: &[f32], k: &[f32], v: &[f32], out: &mut [f32]) -> Result<()> {
-        attention::forward_all(self.geo, self.bias.as_ref(), AttnFault::None, false, q, k, v, out)
+        with_bias_rows(self.bias.as_ref(), |rows| attention::forward_all(self.geo, rows, AttnFault::None, false, q, k, v, out))
     }
 
     fn attend_bwd(&self, s: &Saved, da: &[f32], dq: &mut [f32], dk: &mut [f32], dv: &mut [f32]) -> Result<()> {
-        attention::backward_all(self.geo, self.bias.as_ref(), AttnFault::None, false, (&s.q, &s.k, &s.v), da, dq, dk, dv)
+        with_bias_rows(self.bias.as_ref(), |rows| {
+            attention::backward_all(self.geo, rows, AttnFault::None, false, (&s.q, &s.k, &s.v), da, dq, dk, dv)
+        })
     }
 
     /// The forward in the attention-contiguous layout.
@@ -447,7 +410,7 @@ fn apply(
         Some(_) if seq_axis + 2 != r => bail!("{NAME}: a bias needs attention over axis -2"),
         Some(b) => {
             check_cpu_f32(NAME, b)?;
-            Some(BiasSpec::new(b, &dims[..r - 2], &geo)?)
+            Some(CandleBias::new(b, &dims[..r - 2], &geo)?)
         }
         None => None,
     };
