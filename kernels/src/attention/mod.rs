@@ -35,7 +35,9 @@ mod job;
 mod scalar;
 
 #[cfg(feature = "candle")]
-use job::{with_bias_rows, CandleBias, NAME};
+use job::NAME;
+#[cfg(feature = "candle")]
+pub(crate) use job::{with_bias_rows, CandleBias};
 pub(crate) use job::{BiasRows, BiasSpec, Geometry, Packing};
 use job::{Job, Scratch};
 
