@@ -11,18 +11,28 @@ use std::path::PathBuf;
 
 #[derive(Subcommand)]
 pub enum BenchCommand {
-    /// Frames per second of the deployer: COCO results without ids -> tracker -> clips -> tract,
-    /// on one thread (tract runs single-threaded here).
+    /// Frames per second of `potr3d lift` end to end (read a tracks2d file, lift, write the
+    /// poses) for each engine at each thread count, beside onnxruntime's inference alone on the
+    /// same clips, one run, medians; the input is the demo sample (3 persons, CMU subject 131)
+    /// repeated to --frames.
     Lift {
         #[arg(long, default_value = "models/potr3d.onnx")]
         model: PathBuf,
-        /// Frames of the synthetic 30 fps input.
-        #[arg(long, default_value_t = 900)]
+        /// Frames of the input (30 fps).
+        #[arg(long, default_value_t = 2700)]
         frames: usize,
-        #[arg(long, default_value_t = 3)]
-        people: usize,
+        /// Timed runs per row (after one warm-up run).
         #[arg(long, default_value_t = 5)]
         repeats: usize,
+        /// Engines to compare.
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "tract,ort,candle")]
+        engines: Vec<crate::engines::EngineArg>,
+        /// Thread counts to compare [default: 1 and every core].
+        #[arg(long, value_delimiter = ',')]
+        threads: Vec<usize>,
+        /// Also write the table (markdown) here.
+        #[arg(long)]
+        table: Option<PathBuf>,
     },
     /// Training-step speed of the candle lifter on augmented clips.
     Train {
@@ -62,7 +72,9 @@ pub enum BenchCommand {
 pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Augment { data, count, seed } => bench_augment(data, count, seed),
-        BenchCommand::Lift { model, frames, people, repeats } => bench_lift(model, frames, people, repeats),
+        BenchCommand::Lift { model, frames, repeats, engines, threads, table } => {
+            bench_lift(LiftBench { model, frames, repeats, engines, threads, table })
+        }
         BenchCommand::Train { config, data, batch, steps, seed, threads, plot, only } => {
             let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
             bench_train(TrainBench { config, data, batch, steps, seed, threads, plot }, only)
@@ -211,46 +223,192 @@ fn bench_train(args: TrainBench, only: Option<String>) -> Result<()> {
     Ok(())
 }
 
-fn bench_lift(model_path: PathBuf, frames: usize, people: usize, repeats: usize) -> Result<()> {
-    if frames == 0 || people == 0 || repeats == 0 {
-        bail!("--frames, --people and --repeats must be positive");
+struct LiftBench {
+    model: PathBuf,
+    frames: usize,
+    repeats: usize,
+    engines: Vec<crate::engines::EngineArg>,
+    threads: Vec<usize>,
+    table: Option<PathBuf>,
+}
+
+/// An engine that keeps a copy of every batch it runs: the clips a lift ran, to time an engine's
+/// inference alone on exactly those.
+struct Recorder<E> {
+    inner: E,
+    batches: std::sync::Mutex<Vec<potr3d_core::batch::InputBatch>>,
+}
+
+impl<E: potr3d_runtime::Engine> potr3d_runtime::Engine for Recorder<E> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
     }
-    let model = Model::load(&model_path)?;
-    let (scene, _) = potr3d_core::synthetic::pacing_scene(frames, people, 1.5, 7);
-    let coco = potr3d_core::synthetic::scene_as_coco(&scene, 7);
+    fn run(&self, b: &potr3d_core::batch::InputBatch) -> Result<potr3d_runtime::RunOutput, potr3d_runtime::EngineError> {
+        self.batches.lock().unwrap_or_else(|e| e.into_inner()).push(b.clone());
+        self.inner.run(b)
+    }
+}
+
+/// The demo sample repeated to `frames` frames (frame numbers running on), as a tracks2d file
+/// with its header before its frames (so that it streams).
+fn repeated_demo(frames: usize) -> Result<Vec<u8>> {
+    let mut v: serde_json::Value = serde_json::from_slice(crate::DEMO_SAMPLE)?;
+    let one = v.as_object_mut().and_then(|o| o.remove("frames")).context("the demo sample has frames")?;
+    let one = one.as_array().context("the demo sample's frames are a list")?;
+    let repeated: Vec<serde_json::Value> = (0..frames)
+        .map(|i| {
+            let mut f = one[i % one.len()].clone();
+            f["frame"] = serde_json::json!(i);
+            f
+        })
+        .collect();
+    let mut text = serde_json::to_vec(&v)?;
+    text.pop(); // the header's closing brace
+    text.extend_from_slice(b",\"frames\":");
+    text.extend(serde_json::to_vec(&repeated)?);
+    text.push(b'}');
+    Ok(text)
+}
+
+fn bench_lift(b: LiftBench) -> Result<()> {
+    use crate::engines::{EngineArg, EngineFlags};
+    if b.frames == 0 || b.repeats == 0 || b.engines.is_empty() || b.threads.contains(&0) {
+        bail!("--frames, --repeats and every --threads must be positive, and --engines not empty");
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut threads = if b.threads.is_empty() { vec![1, cores] } else { b.threads.clone() };
+    threads.dedup();
     let dir = std::env::temp_dir().join(format!("potr3d-bench-lift-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join("dets.json");
-    std::fs::write(&path, serde_json::to_vec(&coco)?)?;
-    let flags = potr3d_track::input::CameraFlags {
-        image_size: Some(potr3d_core::ImageSize { width: 1280.0, height: 720.0 }),
-        camera: Some(potr3d_core::camera::CameraOverride::Focal(1000.0)),
-    };
-    let (mut track_s, mut lift_s, mut total_s) = (vec![], vec![], vec![]);
-    for _ in 0..repeats + 1 {
-        let t0 = std::time::Instant::now();
-        let (tracks, _) = potr3d_track::input::read_input(&path, &flags, model.info().mask_threshold, None)?;
-        let t1 = std::time::Instant::now();
-        let poses = model.lift(
-            &tracks,
-            &LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::KeepMostConfident },
-            &mut |_, _| {},
-        )?;
-        let t2 = std::time::Instant::now();
-        std::hint::black_box(poses);
-        track_s.push((t1 - t0).as_secs_f64());
-        lift_s.push((t2 - t1).as_secs_f64());
-        total_s.push((t2 - t0).as_secs_f64());
-    }
-    // Drop the warm-up run.
-    track_s.remove(0);
-    lift_s.remove(0);
-    total_s.remove(0);
-    let (tr, li, to) = (median(&mut track_s), median(&mut lift_s), median(&mut total_s));
+    let input = dir.join("input.tracks2d.json");
+    std::fs::write(&input, repeated_demo(b.frames)?)?;
+    let out = dir.join("poses.json");
+    let cpu = cpu_name();
     println!(
-        "deployer, {people} persons, {frames} frames at 30 fps, model {} (T_max {}): {:.0} frames/s end to end ({:.2}x real time); read + track {:.3} s, lift {:.3} s, total {:.3} s (medians of {repeats})",
-        model.info().name, model.info().t_max, frames as f64 / to, frames as f64 / to / 30.0, tr, li, to
+        "bench lift: {} frames, 3 persons (the demo sample repeated), model {}, {cores} cores, CPU {cpu}",
+        b.frames,
+        b.model.display()
     );
+
+    // Every row: `potr3d lift`'s path for a tracks2d file, streamed (read, lift, write).
+    let time_lift = |model: &Model, threads: usize| -> Result<Vec<f64>> {
+        let job = potr3d_runtime::FileLift {
+            input: &input,
+            out: &out,
+            tracks_out: None,
+            camera: None,
+            opts: LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::Group, threads },
+        };
+        let mut times = vec![];
+        for _ in 0..b.repeats + 1 {
+            let t0 = std::time::Instant::now();
+            match potr3d_runtime::lift_tracks2d_file(model, &job, &mut || {})? {
+                potr3d_runtime::Streamed::Done(_) => {}
+                potr3d_runtime::Streamed::Unstreamable(why) => bail!("the bench input did not stream: {why}"),
+            }
+            times.push(t0.elapsed().as_secs_f64());
+        }
+        times.remove(0); // the warm-up
+        Ok(times)
+    };
+    let mut rows: Vec<(String, usize, Vec<f64>, usize)> = vec![];
+
+    // onnxruntime's inference alone, one thread, on the clips the lift runs.
+    let bytes = std::fs::read(&b.model).with_context(|| format!("{}: cannot read", b.model.display()))?;
+    let ort_alone = potr3d_runtime::engine::OrtEngine::new(&bytes, None, 1).map(|inner| Recorder { inner, batches: Default::default() });
+    match ort_alone {
+        Ok(rec) => {
+            let rec = std::sync::Arc::new(rec);
+            let shared = rec.clone();
+            let model = Model::with_engine(&b.model, move |_| Ok(Box::new(ArcEngine(shared)) as Box<dyn potr3d_runtime::Engine>))?;
+            time_lift(&model, 1)?;
+            let batches = std::mem::take(&mut *rec.batches.lock().unwrap_or_else(|e| e.into_inner()));
+            let per_lift = batches.len() / (b.repeats + 1);
+            let clips = &batches[..per_lift];
+            let mut times = vec![];
+            for _ in 0..b.repeats + 1 {
+                let t0 = std::time::Instant::now();
+                for c in clips {
+                    std::hint::black_box(potr3d_runtime::Engine::run(&rec.inner, c)?);
+                }
+                times.push(t0.elapsed().as_secs_f64());
+            }
+            times.remove(0);
+            rows.push(("onnxruntime inference alone (no reading, stitching or writing)".into(), 1, times, per_lift));
+            // The same for tract, to show what the lift adds around its engine.
+            let tract = EngineFlags { engine: EngineArg::Tract, threads: Some(1), weights: None }.open(&b.model)?;
+            let mut times = vec![];
+            for _ in 0..b.repeats + 1 {
+                let t0 = std::time::Instant::now();
+                for c in clips {
+                    std::hint::black_box(tract.run(c)?);
+                }
+                times.push(t0.elapsed().as_secs_f64());
+            }
+            times.remove(0);
+            rows.push((format!("tract inference alone{}", fused_label(&tract)), 1, times, per_lift));
+        }
+        Err(e) => println!("onnxruntime inference alone: skipped ({e})"),
+    }
+    for &engine in &b.engines {
+        for &t in &threads {
+            let flags = EngineFlags { engine, threads: Some(t), weights: None };
+            let model = match flags.open(&b.model) {
+                Ok(m) => m,
+                Err(e) if engine != EngineArg::Tract => {
+                    println!("{engine:?}: skipped ({e:#})");
+                    break;
+                }
+                Err(e) => return Err(e),
+            };
+            let label = format!("potr3d lift --engine {}{}", model.engine_name(), fused_label(&model));
+            rows.push((label, t, time_lift(&model, t)?, 0));
+        }
+    }
+    let base = rows.iter().find(|r| r.0.starts_with("onnxruntime")).map(|r| median(&mut r.2.clone()));
+    let mut table = format!(
+        "CPU: {cpu} ({cores} cores); input {} frames x 3 persons; medians of {} runs after one warm-up\n\n\
+         | what | threads | median s | min s | max s | frames/s | speed / onnxruntime inference alone |\n|---|---|---|---|---|---|---|\n",
+        b.frames, b.repeats
+    );
+    for (label, t, times, clips) in &rows {
+        let med = median(&mut times.clone());
+        let (min, max) = times.iter().fold((f64::INFINITY, 0f64), |(a, z), &x| (a.min(x), z.max(x)));
+        let ratio = base.map_or("".into(), |base| format!("{:.2}", base / med));
+        let label = if *clips > 0 { format!("{label}, {clips} clips") } else { label.clone() };
+        table += &format!("| {label} | {t} | {med:.3} | {min:.3} | {max:.3} | {:.0} | {ratio} |\n", b.frames as f64 / med);
+    }
+    print!("{table}");
+    if let Some(p) = &b.table {
+        potr3d_core::formats::write_atomic(p, table.as_bytes()).with_context(|| format!("{}: cannot write", p.display()))?;
+    }
     std::fs::remove_dir_all(&dir).ok();
     Ok(())
+}
+
+/// A shared engine (the recorder stays readable after the model took it).
+struct ArcEngine<E>(std::sync::Arc<E>);
+
+impl<E: potr3d_runtime::Engine> potr3d_runtime::Engine for ArcEngine<E> {
+    fn name(&self) -> &'static str {
+        self.0.name()
+    }
+    fn run(&self, b: &potr3d_core::batch::InputBatch) -> Result<potr3d_runtime::RunOutput, potr3d_runtime::EngineError> {
+        self.0.run(b)
+    }
+}
+
+fn fused_label(model: &Model) -> String {
+    match model.fused_blocks() {
+        0 => String::new(),
+        n => format!(" ({n} blocks fused)"),
+    }
+}
+
+/// `lscpu`'s model name (speed figures mean nothing without it).
+fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .unwrap_or_else(|| "unknown".into())
 }

@@ -3,6 +3,7 @@
 
 mod args;
 mod bench;
+mod engines;
 
 use args::{FormatArg, InitArg, ProtocolArg, TooManyArg};
 
@@ -94,6 +95,8 @@ enum Command {
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
+        #[command(flatten)]
+        engine: engines::EngineFlags,
     },
     /// Train the lifter on endless augmented clips made from motion capture.
     Train(TrainArgs),
@@ -228,6 +231,8 @@ struct LiftArgs {
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
+    #[command(flatten)]
+    engine: engines::EngineFlags,
 }
 
 /// Keeps freed tensor buffers in the process instead of unmapping them (glibc only): candle
@@ -269,8 +274,8 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
-        Command::Eval { model, data, train_data, protocol, clips, views, seed, out } => {
-            eval(model, data, train_data, protocol.into(), clips, seed, views, out)
+        Command::Eval { model, data, train_data, protocol, clips, views, seed, out, engine } => {
+            eval(model, data, train_data, protocol.into(), clips, seed, views, out, engine)
         }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
@@ -327,7 +332,8 @@ fn lift(a: LiftArgs) -> Result<()> {
             bail!("--fov must be a horizontal field of view in degrees, between 1 and 179, found {f}");
         }
     }
-    let model = Model::load(&a.model)?;
+    let model = a.engine.open(&a.model)?;
+    println!("engine: {}, {} clip thread(s){}", model.engine_name(), a.engine.threads(), fused_note(&model));
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
@@ -373,7 +379,7 @@ fn lift(a: LiftArgs) -> Result<()> {
         .with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
     bar.set_message("lifting");
     let poses = model
-        .lift(&tracks, &LiftOptions { overlap: a.overlap, too_many }, &mut |done, total| {
+        .lift(&tracks, &LiftOptions { overlap: a.overlap, too_many, threads: a.engine.threads() }, &mut |done, total| {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
         })
@@ -423,6 +429,14 @@ fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<Came
     println!("camera: fx {:.1}, fy {:.1}, cx {:.1}, cy {:.1} px ({from})", k.fx, k.fy, k.cx, k.cy);
 }
 
+/// ", 9 transformer blocks fused" when the tract engine fused any.
+fn fused_note(model: &Model) -> String {
+    match model.fused_blocks() {
+        0 => String::new(),
+        n => format!(", {n} transformer blocks fused"),
+    }
+}
+
 /// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a
 /// spinner.
 fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
@@ -431,7 +445,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         out: &a.out,
         tracks_out: a.tracks_out.as_deref(),
         camera: camera_override(a),
-        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.into() },
+        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.into(), threads: a.engine.threads() },
     };
     let bar =
         ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
@@ -580,6 +594,7 @@ fn eval(
     seed: u64,
     views: usize,
     out: Option<PathBuf>,
+    engine: engines::EngineFlags,
 ) -> Result<()> {
     if clips == 0 || views == 0 {
         bail!("--clips and --views must be positive");
@@ -587,6 +602,12 @@ fn eval(
     let train_dir = match train_data {
         Some(p) => p,
         None => potr3d_eval::protocols::default_train_dir(&data, protocol)?,
+    };
+    // A .safetensors is evaluated in candle directly (a training checkpoint, before export).
+    let model = if model.extension().is_some_and(|e| e == "safetensors") {
+        potr3d_eval::EvalModel::load(&model)?
+    } else {
+        potr3d_eval::EvalModel::Runtime(engine.open(&model)?)
     };
     let r = potr3d_eval::evaluate(&model, &data, &train_dir, protocol, clips, seed, views)?;
     print!("{}", potr3d_eval::markdown(&r));
@@ -598,7 +619,7 @@ fn eval(
 
 /// The demo's sample and the shipped model, built into the binary so that `potr3d demo` runs
 /// in any folder after `cargo install`.
-const DEMO_SAMPLE: &[u8] = include_bytes!("../examples/demo.tracks2d.json");
+pub(crate) const DEMO_SAMPLE: &[u8] = include_bytes!("../examples/demo.tracks2d.json");
 const SHIPPED_MODEL: &[u8] = include_bytes!("../models/potr3d.onnx");
 
 fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
@@ -626,5 +647,6 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         overlap: None,
         tracks_out: None,
         render: Some(out.join("demo.gif")),
+        engine: engines::EngineFlags { engine: engines::EngineArg::Tract, threads: None, weights: None },
     })
 }

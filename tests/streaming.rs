@@ -191,7 +191,7 @@ fn check(model: &Model, file: &Tracks2dFile, opts: &LiftOptions, case: &str) -> 
 }
 
 fn opts(overlap: Option<usize>, too_many: TooManyPersons) -> LiftOptions {
-    LiftOptions { overlap, too_many }
+    LiftOptions { overlap, too_many, ..Default::default() }
 }
 
 #[test]

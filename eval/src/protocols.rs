@@ -41,31 +41,47 @@ impl Protocol {
 /// The fixed seed of every protocol's clips (the user's `--seed` is added to it).
 const PROTOCOL_SEED: u64 = 2023;
 
+/// The model under evaluation: a `.onnx` through the runtime (any of its engines), or a
+/// `.safetensors` in candle directly (a training checkpoint, before export).
+// One value per evaluation: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 pub enum EvalModel {
-    Onnx(potr3d_runtime::Model),
-    Candle(potr3d_model::Lifter),
+    Runtime(potr3d_runtime::Model),
+    Candle { lifter: potr3d_model::Lifter, path: String },
 }
 
 impl EvalModel {
+    /// A `.onnx` with the tract engine, or a `.safetensors` in candle.
     pub fn load(path: &Path) -> Result<Self> {
         let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
         Ok(match ext {
-            "onnx" => EvalModel::Onnx(potr3d_runtime::Model::load(path)?),
-            "safetensors" => EvalModel::Candle(potr3d_model::Lifter::load(path, None, &candle_core::Device::Cpu)?),
+            "onnx" => EvalModel::Runtime(potr3d_runtime::Model::load(path)?),
+            "safetensors" => EvalModel::Candle {
+                lifter: potr3d_model::Lifter::load(path, None, &candle_core::Device::Cpu)?,
+                path: path.display().to_string(),
+            },
             _ => return Err(EvalError::Invalid(format!("{}: expected a .onnx or .safetensors model", path.display()))),
         })
     }
     fn limits(&self) -> (usize, usize, f32) {
         match self {
-            EvalModel::Onnx(m) => (m.info().t_max, m.info().n_max, m.info().mask_threshold),
-            EvalModel::Candle(l) => (l.cfg.t_max, l.cfg.n_max, l.cfg.mask_threshold),
+            EvalModel::Runtime(m) => (m.info().t_max, m.info().n_max, m.info().mask_threshold),
+            EvalModel::Candle { lifter: l, .. } => (l.cfg.t_max, l.cfg.n_max, l.cfg.mask_threshold),
         }
     }
     fn run(&self, b: &InputBatch) -> Result<Vec<f32>> {
         Ok(match self {
-            EvalModel::Onnx(m) => m.run(b)?.joints_cam,
-            EvalModel::Candle(l) => l.infer(b, &candle_core::Device::Cpu)?.0,
+            EvalModel::Runtime(m) => m.run(b)?.joints_cam,
+            EvalModel::Candle { lifter: l, .. } => l.infer(b, &candle_core::Device::Cpu)?.0,
         })
+    }
+    /// The model's file, and the engine when it is not tract.
+    fn label(&self) -> String {
+        match self {
+            EvalModel::Runtime(m) if m.engine_name() == "tract" => m.path().to_string(),
+            EvalModel::Runtime(m) => format!("{} (engine {})", m.path(), m.engine_name()),
+            EvalModel::Candle { path, .. } => path.clone(),
+        }
     }
 }
 
@@ -218,7 +234,7 @@ fn fit_baselines(
 }
 
 pub fn evaluate(
-    model_path: &Path,
+    model: &EvalModel,
     data_dir: &Path,
     train_dir: &Path,
     protocol: Protocol,
@@ -226,7 +242,6 @@ pub fn evaluate(
     seed: u64,
     views: usize,
 ) -> Result<EvalReport> {
-    let model = EvalModel::load(model_path)?;
     let (t_max, n_max, threshold) = model.limits();
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
@@ -278,7 +293,7 @@ pub fn evaluate(
     bar.finish_and_clear();
     Ok(EvalReport {
         protocol: protocol.name().into(),
-        model: model_path.display().to_string(),
+        model: model.label(),
         clips: clips.len(),
         all: all.summary(),
         occluded: occ.summary(),

@@ -11,6 +11,7 @@
 //! [`potr3d_core::contract`], which the exporter writes.
 
 pub mod engine;
+pub mod fused;
 mod lift;
 mod lift_file;
 
@@ -23,8 +24,8 @@ pub use potr3d_core::engine::{Engine, EngineError, RunOutput};
 
 use engine::{OrtEngine, TractEngine};
 use potr3d_core::contract::{
-    self, ACCEPTED_OPSETS, FORMAT_VERSION, KEY_CONFIG, KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET,
-    KEY_MASK_THRESHOLD, KEY_NAME, KEY_N_MAX, KEY_PARAMETERS, KEY_PARENTS, KEY_T_MAX, OPS, OPSET, OUTPUTS,
+    self, ACCEPTED_OPSETS, FORMAT_VERSION, KEY_CONFIG, KEY_FORMAT_VERSION, KEY_JOINTS, KEY_JOINT_SET, KEY_MASK_THRESHOLD, KEY_NAME,
+    KEY_N_MAX, KEY_PARAMETERS, KEY_PARENTS, KEY_T_MAX, OPS, OPSET, OUTPUTS,
 };
 use prost::Message;
 use sha2::{Digest, Sha256};
@@ -67,6 +68,7 @@ pub struct Model {
     info: ModelInfo,
     engine: Box<dyn Engine>,
     path: String,
+    fused_blocks: usize,
 }
 
 /// The largest model file this runtime reads (checked before reading it).
@@ -117,11 +119,15 @@ impl Model {
     pub fn from_bytes_with(bytes: &[u8], name: &str, folder: Option<&Path>, opts: LoadOptions) -> Result<Model> {
         let bad = |problem: String| RuntimeError::Model { path: name.to_string(), problem };
         let (proto, info) = Self::check_bytes(bytes, name, folder.is_some())?;
+        let mut fused_blocks = 0;
         let engine: Box<dyn Engine> = match opts.engine {
-            // The shape every full clip of a crowded video has; its plan is built here.
-            EngineKind::Tract => Box::new(
-                TractEngine::new(&proto, folder.map(|p| p.display().to_string()).as_deref(), [1, info.t_max, info.n_max]).map_err(&bad)?,
-            ),
+            EngineKind::Tract => {
+                let folder = folder.map(|p| p.display().to_string());
+                // The shape every full clip of a crowded video has; its plan is built here.
+                let e = TractEngine::new(&proto, folder.as_deref(), [1, info.t_max, info.n_max], &opts).map_err(&bad)?;
+                fused_blocks = e.fused_blocks();
+                Box::new(e)
+            }
             EngineKind::Ort => {
                 let has_external = proto.graph.as_ref().is_some_and(|g| g.initializer.iter().any(|i| !i.external_data.is_empty()));
                 let file = match (has_external, folder) {
@@ -131,7 +137,7 @@ impl Model {
                 Box::new(OrtEngine::new(bytes, file.as_deref(), opts.threads).map_err(|e| bad(e.to_string()))?)
             }
         };
-        Ok(Model { info, engine, path: name.to_string() })
+        Ok(Model { info, engine, path: name.to_string(), fused_blocks })
     }
 
     /// A model whose runs go to an engine made elsewhere (candle, from the same weights, in
@@ -144,7 +150,13 @@ impl Model {
         let bytes = std::fs::read(path).map_err(|e| bad(format!("cannot read: {e}")))?;
         let (_, info) = Self::check_bytes(&bytes, &name, true)?;
         let engine = make(&info).map_err(|e| bad(e.to_string()))?;
-        Ok(Model { info, engine, path: name })
+        Ok(Model { info, engine, path: name, fused_blocks: 0 })
+    }
+
+    /// How many transformer blocks the tract engine runs as one fused node each (0: the plain
+    /// graph, or another engine).
+    pub fn fused_blocks(&self) -> usize {
+        self.fused_blocks
     }
 
     /// The engine's name ("tract", "ort", "candle").

@@ -25,6 +25,10 @@ pub struct LiftOptions {
     pub overlap: Option<usize>,
     /// What to do with a clip that holds more persons than the model's N_max.
     pub too_many: TooManyPersons,
+    /// Clips run at once, each on a thread of its own (clips are independent); 0 or 1: one at
+    /// a time on the calling thread. The output is the same bit for bit: the clips are blended
+    /// in the same order whatever the thread count.
+    pub threads: usize,
 }
 
 /// The rule for clips with more persons than the model takes.
@@ -41,6 +45,9 @@ pub enum TooManyPersons {
     /// the smaller id); the others get no output in that clip.
     KeepMostConfident,
 }
+
+/// One clip's `joints_cam`, or why it failed.
+type ClipResult = Result<Vec<f32>, RuntimeError>;
 
 /// One timeline slot not yet final: its input frame (`None` in a gap of the frame numbers) and,
 /// per person id, the weighted sum of the joints of the clips run so far and the total weight.
@@ -69,6 +76,9 @@ pub struct LiftStream<'m> {
     /// The timeline index of `slots[0]`; `slots` runs to the last slot seen.
     base: usize,
     slots: VecDeque<Slot>,
+    /// Windows confirmed but not run yet: they run together once `threads` of them are in.
+    pending: Vec<ClipWindow>,
+    threads: usize,
     clips: usize,
     failed: bool,
 }
@@ -93,6 +103,8 @@ impl Model {
             last: None,
             base: 0,
             slots: VecDeque::new(),
+            pending: Vec::new(),
+            threads: opts.threads.max(1),
             clips: 0,
             failed: false,
         })
@@ -207,8 +219,9 @@ impl<'m> LiftStream<'m> {
             return Err(RuntimeError::Input("the lift stopped at an earlier error".into()));
         }
         if let Some(w) = self.planner.finish() {
-            self.run(w)?;
+            self.pending.push(w);
         }
+        self.run_pending()?;
         let mut out = Vec::new();
         while let Some(slot) = self.slots.pop_front() {
             out.extend(self.output(slot));
@@ -220,9 +233,14 @@ impl<'m> LiftStream<'m> {
     fn advance(&mut self, frame: Option<TrackedFrame>, out: &mut Vec<Frame3d>) -> Result<(), RuntimeError> {
         self.slots.push_back(Slot { frame, acc: Vec::new() });
         if let Some(w) = self.planner.push_slot() {
-            self.run(w)?;
+            self.pending.push(w);
+            if self.pending.len() >= self.threads {
+                self.run_pending()?;
+            }
         }
-        while self.base < self.planner.final_below() {
+        // A slot is final once no window to come covers it and the pending ones have run.
+        let final_below = self.pending.first().map_or(self.planner.final_below(), |w| w.start.min(self.planner.final_below()));
+        while self.base < final_below {
             let slot = self.slots.pop_front().expect("final slots are buffered");
             self.base += 1;
             out.extend(self.output(slot));
@@ -246,10 +264,50 @@ impl<'m> LiftStream<'m> {
         Some(Frame3d { frame: f.frame, people })
     }
 
-    /// Runs clip `w` (all its slots buffered) and adds its weighted output to its slots' sums.
-    fn run(&mut self, w: ClipWindow) -> Result<(), RuntimeError> {
+    /// Runs the pending windows (their clips in parallel on up to `threads` threads), then adds
+    /// their weighted outputs to their slots' sums in window order.
+    fn run_pending(&mut self) -> Result<(), RuntimeError> {
+        let windows = std::mem::take(&mut self.pending);
+        let mut jobs: Vec<(ClipWindow, DenseClip)> = Vec::new();
+        for &w in &windows {
+            jobs.extend(self.pack(w)?.into_iter().map(|c| (w, c)));
+        }
         let model = self.model;
-        let info = &model.info;
+        let (camera, image) = (self.camera, self.image);
+        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&InputBatch::from_clip(clip, &camera, image)).map(|o| o.joints_cam);
+        let outputs: Vec<ClipResult> = if self.threads <= 1 || jobs.len() <= 1 {
+            jobs.iter().map(run).collect()
+        } else {
+            let next = std::sync::atomic::AtomicUsize::new(0);
+            let done: Vec<std::sync::Mutex<Option<ClipResult>>> = jobs.iter().map(|_| Default::default()).collect();
+            std::thread::scope(|scope| {
+                for _ in 0..self.threads.min(jobs.len()) {
+                    scope.spawn(|| loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let Some(job) = jobs.get(i) else { break };
+                        *done[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(run(job));
+                    });
+                }
+            });
+            done.into_iter()
+                .map(|d| {
+                    d.into_inner()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .unwrap_or_else(|| Err(RuntimeError::Inference("a clip worker stopped".into())))
+                })
+                .collect()
+        };
+        for ((w, clip), joints) in jobs.iter().zip(outputs) {
+            self.accumulate(*w, clip, &joints?);
+        }
+        self.clips += windows.len();
+        Ok(())
+    }
+
+    /// The packed clips window `w` (all its slots buffered) runs as: one, none (nobody in it),
+    /// or one per group when it holds more persons than the model takes.
+    fn pack(&self, w: ClipWindow) -> Result<Vec<DenseClip>, RuntimeError> {
+        let info = &self.model.info;
         let (k, thr) = (info.joints.len(), info.mask_threshold);
         debug_assert!(w.start >= self.base && w.start + w.len <= self.base + self.slots.len());
         let window: Vec<Option<&TrackedFrame>> =
@@ -263,14 +321,7 @@ impl<'m> LiftStream<'m> {
         check_clip_size(w.len, ids.len(), k).map_err(RuntimeError::Input)?;
         if ids.len() > info.n_max && self.too_many == TooManyPersons::Group {
             let groups = group_nearby(&ids, &person_centres(&window, &ids, thr), info.n_max);
-            let clips: Vec<DenseClip> =
-                groups.iter().map(|g| DenseClip::pack_slots(&window, k, thr, &|id| g.binary_search(&id).is_ok())).collect();
-            drop(window);
-            for c in &clips {
-                self.run_packed(w, c)?;
-            }
-            self.clips += 1;
-            return Ok(());
+            return Ok(groups.iter().map(|g| DenseClip::pack_slots(&window, k, thr, &|id| g.binary_search(&id).is_ok())).collect());
         }
         let mut clip = DenseClip::pack_slots(&window, k, thr, &|_| true);
         if clip.n > info.n_max && self.too_many == TooManyPersons::KeepMostConfident {
@@ -292,22 +343,14 @@ impl<'m> LiftStream<'m> {
         if clip.n > info.n_max {
             return Err(self.too_many_error(w, &clip.ids));
         }
-        drop(window);
-        self.run_packed(w, &clip)?;
-        self.clips += 1;
-        Ok(())
+        Ok(if clip.n == 0 { vec![] } else { vec![clip] })
     }
 
-    /// Runs the packed persons `clip` of window `w` and adds their weighted output to the sums
-    /// of `w`'s slots.
-    fn run_packed(&mut self, w: ClipWindow, clip: &DenseClip) -> Result<(), RuntimeError> {
-        if clip.n == 0 {
-            return Ok(());
-        }
+    /// Adds the output `joints` of the packed persons `clip` of window `w` to the sums of
+    /// `w`'s slots, with the window's blend weights.
+    fn accumulate(&mut self, w: ClipWindow, clip: &DenseClip, joints: &[f32]) {
         let model = self.model;
         let (k, thr) = (model.info.joints.len(), model.info.mask_threshold);
-        let batch = InputBatch::from_clip(clip, &self.camera, self.image);
-        let joints = model.run(&batch)?.joints_cam;
         for tt in 0..clip.t {
             let ti = w.start + tt;
             let Slot { frame, acc } = &mut self.slots[ti - self.base];
@@ -332,7 +375,6 @@ impl<'m> LiftStream<'m> {
                 e.2 += weight;
             }
         }
-        Ok(())
     }
 
     fn too_many_error(&self, w: ClipWindow, ids: &[i64]) -> RuntimeError {

@@ -27,10 +27,23 @@ pub struct LoadOptions {
     /// The most runs that may be in flight at once (the lift's clip workers); each run uses
     /// one thread.
     pub threads: usize,
+    /// tract only: replace each transformer block by one fused node ([`crate::fused`]). The
+    /// default is on unless `POTR3D_TRACT_FUSION=0`, and only where the kernels run (AVX2 +
+    /// FMA); elsewhere the plain graph runs.
+    pub fuse_blocks: bool,
+    /// A deliberately wrong fusion (tests' negative controls).
+    #[cfg(feature = "fault-injection")]
+    pub fault: crate::fused::Fault,
 }
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        LoadOptions { engine: EngineKind::Tract, threads: 1 }
+        LoadOptions {
+            engine: EngineKind::Tract,
+            threads: 1,
+            fuse_blocks: crate::fused::enabled_by_default(),
+            #[cfg(feature = "fault-injection")]
+            fault: crate::fused::Fault::None,
+        }
     }
 }

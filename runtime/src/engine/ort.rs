@@ -3,11 +3,11 @@
 //! `scripts/setup-python.sh`, installs into `.venv`), so nothing of it is linked in and a user
 //! without it still has the tract engine.
 
+use ort::session::Session;
+use ort::value::TensorRef;
 use potr3d_core::batch::InputBatch;
 use potr3d_core::contract::{INPUT_CONFIDENCE, INPUT_IMAGE_SIZE, INPUT_INTRINSICS, INPUT_KEYPOINTS, OUTPUT_JOINTS, OUTPUT_RAW};
 use potr3d_core::engine::{Engine, EngineError, RunOutput};
-use ort::session::Session;
-use ort::value::TensorRef;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, OnceLock};

@@ -5,7 +5,7 @@
 //! the symbols open and builds one optimised plan per input shape on first use: (1, T_max,
 //! N_max) at load time, any other (B, T, N) when it first comes.
 
-use crate::{panic_text, quietly};
+use crate::{fused, panic_text, quietly, LoadOptions};
 use potr3d_core::batch::InputBatch;
 use potr3d_core::contract::{DIM_BATCH, DIM_FRAMES, DIM_PERSONS, OUTPUTS};
 use potr3d_core::engine::{Engine, EngineError, RunOutput};
@@ -19,6 +19,8 @@ const MAX_CACHED_PLANS: usize = 32;
 
 pub struct TractEngine {
     typed: TypedModel,
+    /// Transformer blocks running as one fused node each (0: the plain graph).
+    fused_blocks: usize,
     plans: Mutex<HashMap<[usize; 3], Arc<TypedRunnableModel>>>,
 }
 
@@ -40,16 +42,23 @@ fn plan_for(typed: &TypedModel, shape: [usize; 3]) -> std::result::Result<Arc<Ty
 }
 
 impl TractEngine {
-    /// Translates a checked model (`Model::check_bytes`) and builds the plan for
-    /// `first_shape`, which also proves the graph optimises before the model is handed out.
-    /// External data is read from `folder`.
-    pub fn new(proto: &pb::ModelProto, folder: Option<&str>, first_shape: [usize; 3]) -> Result<Self, String> {
+    /// Translates a checked model (`Model::check_bytes`), its blocks fused when
+    /// `opts.fuse_blocks`, and builds the plan for `first_shape`, which also proves the graph
+    /// optimises before the model is handed out. External data is read from `folder`.
+    pub fn new(proto: &pb::ModelProto, folder: Option<&str>, first_shape: [usize; 3], opts: &LoadOptions) -> Result<Self, String> {
+        // After the checks: the fused nodes are ours, not the file's.
+        let mut proto = proto.clone();
+        #[cfg(feature = "fault-injection")]
+        let fused_blocks = if opts.fuse_blocks { fused::fuse_blocks_with_fault(&mut proto, opts.fault) } else { 0 };
+        #[cfg(not(feature = "fault-injection"))]
+        let fused_blocks = if opts.fuse_blocks { fused::fuse_blocks(&mut proto) } else { 0 };
         // tract is third-party code fed with a file from elsewhere: a panic inside it (fuzzing
         // found `unwrap`s on out-of-range attributes) becomes an error naming the file, and is
         // not printed as a crash.
         let translated = quietly(|| -> std::result::Result<_, String> {
-            let onnx = tract_onnx::onnx();
-            let parsed = onnx.parse(proto, folder).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
+            let mut onnx = tract_onnx::onnx();
+            fused::register(&mut onnx);
+            let parsed = onnx.parse(&proto, folder).map_err(|e| format!("cannot translate the graph: {e:#}"))?;
             if !parsed.unresolved_inputs.is_empty() {
                 return Err(format!("unresolved inputs: {:?}", parsed.unresolved_inputs));
             }
@@ -65,7 +74,11 @@ impl TractEngine {
             }
         };
         let plan = plan_for(&typed, first_shape)?;
-        Ok(TractEngine { typed, plans: Mutex::new(HashMap::from([(first_shape, plan)])) })
+        Ok(TractEngine { typed, fused_blocks, plans: Mutex::new(HashMap::from([(first_shape, plan)])) })
+    }
+
+    pub fn fused_blocks(&self) -> usize {
+        self.fused_blocks
     }
 
     /// The optimised plan for one input shape (built and cached on first use).
@@ -105,7 +118,9 @@ impl Engine for TractEngine {
         // on"): check them here.
         let want = [batch.b, batch.t, batch.n, batch.k, 3];
         let take = |i: usize| -> Result<Vec<f32>, EngineError> {
-            let t = out.get(i).ok_or_else(|| EngineError::Run(format!("the model returned {} outputs, expected {}", out.len(), OUTPUTS.len())))?;
+            let t = out
+                .get(i)
+                .ok_or_else(|| EngineError::Run(format!("the model returned {} outputs, expected {}", out.len(), OUTPUTS.len())))?;
             if t.shape() != want {
                 return Err(EngineError::Run(format!("output {i} has shape {:?}, expected {want:?}", t.shape())));
             }
