@@ -361,7 +361,11 @@ fn bench_lift(b: LiftBench) -> Result<()> {
                 }
                 Err(e) => return Err(e),
             };
-            let label = format!("potr3d lift --engine {}{}", model.engine_name(), fused_label(&model));
+            let mut label = format!("potr3d lift --engine {}{}", model.engine_name(), fused_label(&model));
+            if engine == EngineArg::Candle {
+                // candle's own worker pool (CANDLE_NUM_THREADS, else every core) runs inside each clip.
+                label += &format!(" (candle's pool: {} threads inside each clip)", candle_core::utils::get_num_threads());
+            }
             rows.push((label, t, time_lift(&model, t)?, 0));
         }
     }

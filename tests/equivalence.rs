@@ -1,4 +1,7 @@
-//! The equivalence suite: candle, tract and onnxruntime on the same weights and inputs.
+//! The equivalence suite: candle, tract and onnxruntime on the same weights and inputs, each
+//! as an engine behind the runtime's one trait (`Model::run`, as every lift runs them), and
+//! checked besides against two references that share no code with the engines: candle's
+//! reference forward (no fused kernels) and an onnxruntime session of the test's own.
 //!
 //! For each config (tiny, default, N_max = 1), random weights and random inputs (random
 //! low-confidence keypoints and empty person slots), every B in {1, 3}, N in {1, 2, N_max} and
@@ -14,8 +17,9 @@ use candle_core::Device;
 use common::{max_abs_diff, onnx_check, scratch, OrtModel};
 use potr3d_core::batch::InputBatch;
 use potr3d_export::{export_to_file, export_to_file_with_fault, ExportOptions, Sabotage};
+use potr3d_model::engine::CandleEngine;
 use potr3d_model::{Config, Lifter};
-use potr3d_runtime::Model;
+use potr3d_runtime::{EngineKind, LoadOptions, Model};
 use prost::Message;
 use std::path::{Path, PathBuf};
 
@@ -65,17 +69,44 @@ impl Diffs {
     }
 }
 
-/// Runs one batch through the three runtimes and measures their disagreement.
-fn compare(candle: &Lifter, tract: &Model, ort: &mut OrtModel, batch: &InputBatch) -> Diffs {
-    let (cj, cr) = candle.infer(batch, &Device::Cpu).unwrap();
-    let potr3d_runtime::RunOutput { joints_cam: tj, raw: tr } = tract.run(batch).unwrap();
-    let (oj, or) = ort.run(batch);
+/// The three engines on one exported file, each behind `potr3d_core::engine::Engine` and run
+/// through the runtime's `Model::run` (the path every lift takes): candle on the original
+/// weights (its fused executor), tract, and onnxruntime (`ort`).
+struct Engines {
+    candle: Model,
+    tract: Model,
+    ort: Model,
+}
+
+impl Engines {
+    fn load(lifter: &Lifter, path: &Path) -> Self {
+        let candle =
+            Model::with_engine(path, |_| Ok(Box::new(CandleEngine::new(lifter.clone())) as Box<dyn potr3d_runtime::Engine>)).unwrap();
+        let ort = Model::load_with(path, LoadOptions { engine: EngineKind::Ort, ..LoadOptions::default() }).unwrap();
+        Engines { candle, tract: Model::load(path).unwrap(), ort }
+    }
+}
+
+/// Runs one batch through the three engines and measures their disagreement; the reference
+/// candle forward (`Lifter::infer`, no fused kernels) and an onnxruntime session of the test's
+/// own (`common::OrtModel`) are checked against them too, so that no engine is only compared
+/// with code it shares.
+fn compare(lifter: &Lifter, e: &Engines, reference_ort: &mut OrtModel, batch: &InputBatch) -> Diffs {
+    let run = |m: &Model| {
+        let o = m.run(batch).unwrap();
+        (o.joints_cam, o.raw)
+    };
+    let ((cj, cr), (tj, tr), (oj, or)) = (run(&e.candle), run(&e.tract), run(&e.ort));
     for v in [&cj, &tj, &oj] {
         assert!(v.iter().all(|x| x.is_finite()), "non-finite output");
     }
+    let (rj, rr) = lifter.infer(batch, &Device::Cpu).unwrap();
+    let (qj, qr) = reference_ort.run(batch);
+    let reference = max_abs_diff(&rr, &cr).max(max_abs_diff(&qr, &or));
+    let reference_m = max_abs_diff(&rj, &cj).max(max_abs_diff(&qj, &oj));
     Diffs {
-        raw: [max_abs_diff(&cr, &tr), max_abs_diff(&cr, &or), max_abs_diff(&tr, &or)],
-        joints: [max_abs_diff(&cj, &tj), max_abs_diff(&cj, &oj), max_abs_diff(&tj, &oj)],
+        raw: [max_abs_diff(&cr, &tr).max(reference), max_abs_diff(&cr, &or).max(reference), max_abs_diff(&tr, &or)],
+        joints: [max_abs_diff(&cj, &tj).max(reference_m), max_abs_diff(&cj, &oj).max(reference_m), max_abs_diff(&tj, &oj)],
     }
 }
 
@@ -103,12 +134,12 @@ fn candle_tract_and_onnxruntime_agree() {
     for (ci, cfg) in configs().iter().enumerate() {
         let lifter = Lifter::random(cfg, 100 + ci as u64, &Device::Cpu).unwrap();
         let path = export(&lifter, &dir, &format!("{}.onnx", cfg.name), None);
-        let tract = Model::load(&path).unwrap();
-        assert_eq!(tract.info().t_max, cfg.t_max);
+        let engines = Engines::load(&lifter, &path);
+        assert_eq!(engines.tract.info().t_max, cfg.t_max);
         let mut ort = OrtModel::load(&path, 1);
         for (i, (b, n, t)) in cases(cfg).into_iter().enumerate() {
             let batch = InputBatch::random(b, t, n, cfg.joints(), 1000 * ci as u64 + i as u64);
-            let d = compare(&lifter, &tract, &mut ort, &batch);
+            let d = compare(&lifter, &engines, &mut ort, &batch);
             table.push(format!(
                 "| {} | {b} | {n} | {t} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} | {:.2e} |",
                 cfg.name,
@@ -149,13 +180,13 @@ fn candle_tract_and_onnxruntime_agree() {
 /// The largest disagreement over a few cases of the default config between candle (the
 /// original weights) and both ONNX runtimes running `path`.
 fn disagreement(lifter: &Lifter, path: &Path) -> Diffs {
-    let tract = Model::load(path).unwrap();
+    let engines = Engines::load(lifter, path);
     let mut ort = OrtModel::load(path, 1);
     let cfg = &lifter.cfg;
     let mut worst = Diffs::default();
     for (i, (b, n, t)) in [(1, cfg.n_max, cfg.t_max), (3, 2, cfg.t_max / 2)].into_iter().enumerate() {
         let batch = InputBatch::random(b, t, n, cfg.joints(), 77 + i as u64);
-        worst = worst.max(compare(lifter, &tract, &mut ort, &batch));
+        worst = worst.max(compare(lifter, &engines, &mut ort, &batch));
     }
     worst
 }

@@ -16,6 +16,11 @@ pub struct CandleEngine {
 }
 
 impl CandleEngine {
+    /// An engine running `lifter` (already in memory, e.g. a test's random weights).
+    pub fn new(lifter: Lifter) -> Self {
+        CandleEngine { lifter, device: Device::Cpu }
+    }
+
     /// The weights at `weights`, which must be those of the `.onnx` whose stored exporter config
     /// is `config` (the runtime's `ModelInfo::config`).
     pub fn load(weights: &Path, config: &serde_json::Value) -> Result<Self, EngineError> {

@@ -9,7 +9,6 @@
 use potr3d_core::batch::InputBatch;
 use potr3d_core::contract::{INPUT_CONFIDENCE, INPUT_IMAGE_SIZE, INPUT_INTRINSICS, INPUT_KEYPOINTS, OUTPUT_JOINTS, OUTPUT_RAW};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 /// Runs the potr3d binary of this build.
 pub fn potr3d(args: &[&str]) -> std::process::Output {
@@ -29,14 +28,14 @@ pub fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// onnxruntime's environment: the runtime's (onnxruntime allows one per process), loaded from
+/// `ORT_DYLIB_PATH`.
 pub fn ort_env() -> &'static ort::environment::Environment {
-    static ENV: OnceLock<ort::environment::Environment> = OnceLock::new();
-    ENV.get_or_init(|| {
-        let lib = std::env::var("ORT_DYLIB_PATH").expect(
-            "ORT_DYLIB_PATH is not set: run the tests through scripts/test.sh, which installs the onnxruntime wheel and points this at its library",
-        );
-        ort::init_from(&lib).unwrap_or_else(|e| panic!("cannot load onnxruntime from {lib}: {e}")).build().expect("onnxruntime environment")
-    })
+    assert!(
+        std::env::var_os("ORT_DYLIB_PATH").is_some(),
+        "ORT_DYLIB_PATH is not set: run the tests through scripts/test.sh, which installs the onnxruntime wheel and points this at its library"
+    );
+    potr3d_runtime::engine::ort::environment().unwrap_or_else(|e| panic!("cannot start onnxruntime: {e}"))
 }
 
 /// An onnxruntime session with `threads` intra-op threads.

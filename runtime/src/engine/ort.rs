@@ -71,8 +71,10 @@ fn in_venv(venv: &Path) -> Option<PathBuf> {
     })
 }
 
-/// The process's onnxruntime environment (the library is loaded once).
-fn environment() -> Result<&'static ort::environment::Environment, EngineError> {
+/// The process's onnxruntime environment (the library is loaded once; onnxruntime allows one
+/// environment per process, so anything else in the process that runs onnxruntime, such as
+/// the tests' reference sessions, takes this one).
+pub fn environment() -> Result<&'static ort::environment::Environment, EngineError> {
     static ENV: OnceLock<Result<ort::environment::Environment, String>> = OnceLock::new();
     ENV.get_or_init(|| {
         let lib = find_library()?;
