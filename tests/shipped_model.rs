@@ -174,8 +174,8 @@ fn fails_bar(r: &serde_json::Value, baselines: &[&str], widths: std::ops::RangeI
 }
 
 /// The floor every shipped model must hold: past all three baselines on the relative measures,
-/// and widths far from the collapsed models' (0.17 shoulder, 0.30 hip). The shipped step-7,750
-/// model reads MPJPE rel 71.1, PA-MPJPE 53.2, widths 0.98 / 0.95 on these 64 clips, against the
+/// and widths far from the collapsed models' (0.17 shoulder, 0.30 hip). The shipped h5 model
+/// reads MPJPE rel 67.1, PA-MPJPE 51.8, widths 0.93 / 0.94 on these 64 clips, against the
 /// linear lifter's 162.8 / 86.1.
 const FLOOR: (&[&str], std::ops::RangeInclusive<f64>) = (&["flat", "mean_pose", "linear"], 0.7..=1.3);
 /// The first target of the quality issue: past the linear lifter too, widths within 15 %.
@@ -205,7 +205,7 @@ fn the_shipped_model_beats_the_three_baselines() {
     check_bar(FLOOR, "floor");
 }
 
-/// Reached by the step-7,750 model (the step-3,000 one missed it: hip 0.84).
+/// Reached by h4's step-7,750 model and by h5 (h4's step-3,000 one missed it: hip 0.84).
 #[test]
 fn target_the_shipped_model_beats_the_linear_lifter_with_true_widths() {
     check_bar(TARGET, "target");
