@@ -411,13 +411,6 @@ fn ms(s: f64) -> String {
     format!("{:.2}", s * 1e3)
 }
 
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
-        .unwrap_or_else(|| "unknown CPU".into())
-}
-
 /// Peak resident memory (KiB) of one `potr3d` run: the child's own high-water mark (VmHWM in
 /// /proc/PID/status, which is per address space), polled every 5 ms until it exits. (The
 /// rusage of a child is not used: on Linux it inherits the parent's peak at fork.)
@@ -456,7 +449,7 @@ fn main() -> Result<()> {
     println!("# potr3d runtimes benchmark");
     println!(
         "machine: {}, {} cores; model {} ({}, D={} L={} T_max={} N_max={}); {} timed runs after {} warm-up runs, medians",
-        cpu_name(),
+        potr3d_train::bench::cpu_name(),
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         args.model.display(),
         cfg.name,

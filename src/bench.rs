@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::Subcommand;
 use potr3d_model::Config;
 use potr3d_runtime::{LiftOptions, Model};
-use potr3d_train::bench::{candle_matmul_peak, median, time_path, StepTimes, TrainPath};
+use potr3d_train::bench::{candle_matmul_peak, cpu_name, median, time_path, StepTimes, TrainPath};
 use std::path::PathBuf;
 
 #[derive(Subcommand)]
@@ -320,7 +320,7 @@ fn bench_lift(b: LiftBench) -> Result<()> {
         Ok(rec) => {
             let rec = std::sync::Arc::new(rec);
             let shared = rec.clone();
-            let model = Model::with_engine(&b.model, move |_| Ok(Box::new(ArcEngine(shared)) as Box<dyn potr3d_runtime::Engine>))?;
+            let model = Model::with_engine(&b.model, move |_| Ok(Box::new(shared) as Box<dyn potr3d_runtime::Engine>))?;
             time_lift(&model, 1)?;
             let batches = std::mem::take(&mut *rec.batches.lock().unwrap_or_else(|e| e.into_inner()));
             let per_lift = batches.len() / (b.repeats + 1);
@@ -346,7 +346,7 @@ fn bench_lift(b: LiftBench) -> Result<()> {
                 times.push(t0.elapsed().as_secs_f64());
             }
             times.remove(0);
-            rows.push((format!("tract inference alone{}", fused_label(&tract)), 1, times, per_lift));
+            rows.push((format!("tract inference alone{}", crate::engines::fused_note(&tract)), 1, times, per_lift));
         }
         Err(e) => println!("onnxruntime inference alone: skipped ({e})"),
     }
@@ -361,7 +361,7 @@ fn bench_lift(b: LiftBench) -> Result<()> {
                 }
                 Err(e) => return Err(e),
             };
-            let mut label = format!("potr3d lift --engine {}{}", model.engine_name(), fused_label(&model));
+            let mut label = format!("potr3d lift --engine {}{}", model.engine_name(), crate::engines::fused_note(&model));
             if engine == EngineArg::Candle {
                 // candle's own worker pool (CANDLE_NUM_THREADS, else every core) runs inside each clip.
                 label += &format!(" (candle's pool: {} threads inside each clip)", candle_core::utils::get_num_threads());
@@ -388,31 +388,4 @@ fn bench_lift(b: LiftBench) -> Result<()> {
     }
     std::fs::remove_dir_all(&dir).ok();
     Ok(())
-}
-
-/// A shared engine (the recorder stays readable after the model took it).
-struct ArcEngine<E>(std::sync::Arc<E>);
-
-impl<E: potr3d_runtime::Engine> potr3d_runtime::Engine for ArcEngine<E> {
-    fn name(&self) -> &'static str {
-        self.0.name()
-    }
-    fn run(&self, b: &potr3d_core::batch::InputBatch) -> Result<potr3d_runtime::RunOutput, potr3d_runtime::EngineError> {
-        self.0.run(b)
-    }
-}
-
-fn fused_label(model: &Model) -> String {
-    match model.fused_blocks() {
-        0 => String::new(),
-        n => format!(" ({n} blocks fused)"),
-    }
-}
-
-/// `lscpu`'s model name (speed figures mean nothing without it).
-fn cpu_name() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| c.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
-        .unwrap_or_else(|| "unknown".into())
 }

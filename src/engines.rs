@@ -29,6 +29,14 @@ pub struct EngineFlags {
     pub weights: Option<PathBuf>,
 }
 
+/// ", 9 transformer blocks fused" when the tract engine fused any (lift's and bench's lines).
+pub fn fused_note(model: &Model) -> String {
+    match model.fused_blocks() {
+        0 => String::new(),
+        n => format!(", {n} transformer blocks fused"),
+    }
+}
+
 impl EngineFlags {
     pub fn threads(&self) -> usize {
         self.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1)

@@ -333,7 +333,7 @@ fn lift(a: LiftArgs) -> Result<()> {
         }
     }
     let model = a.engine.open(&a.model)?;
-    println!("engine: {}, {} clip thread(s){}", model.engine_name(), a.engine.threads(), fused_note(&model));
+    println!("engine: {}, {} clip thread(s){}", model.engine_name(), a.engine.threads(), engines::fused_note(&model));
     // A tracks2d file is streamed (constant memory whatever the video's length) unless --render
     // asks for every frame at once; COCO results are tracked in memory, so they take the
     // whole-file path, as does a tracks2d file whose header fields follow its frames.
@@ -427,14 +427,6 @@ fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<Came
         (false, None) => "from the input".to_string(),
     };
     println!("camera: fx {:.1}, fy {:.1}, cx {:.1}, cy {:.1} px ({from})", k.fx, k.fy, k.cx, k.cy);
-}
-
-/// ", 9 transformer blocks fused" when the tract engine fused any.
-fn fused_note(model: &Model) -> String {
-    match model.fused_blocks() {
-        0 => String::new(),
-        n => format!(", {n} transformer blocks fused"),
-    }
 }
 
 /// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a

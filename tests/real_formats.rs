@@ -59,11 +59,19 @@ fn alphapose_with_a_negative_score_is_refused_naming_the_place() {
     assert!(!bad.with_extension("out.json").exists(), "nothing is written on a refused input");
 }
 
+/// Whether the real file `real` (in ../shared, outside the repository) is absent; says so.
+fn skipped(real: &Path) -> bool {
+    let absent = !real.exists();
+    if absent {
+        eprintln!("SKIPPED: {} is not there (it is in ../shared, outside the repository)", real.display());
+    }
+    absent
+}
+
 #[test]
 fn alphapose_real_file_lifts_every_frame() {
     let real = repo(ALPHAPOSE_REAL);
-    if !real.exists() {
-        eprintln!("SKIPPED: {} is not there (it is in ../shared, outside the repository)", real.display());
+    if skipped(&real) {
         return;
     }
     let (text, frames, people) = lift_alphapose(&real, "alphapose-real");
@@ -141,8 +149,7 @@ fn openpose_body25b_folder_is_read_with_its_layout_told_from_the_content() {
 #[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
-    if !real.exists() {
-        eprintln!("SKIPPED: {} is not there (it is in ../shared, outside the repository)", real.display());
+    if skipped(&real) {
         return;
     }
     let (text, poses) = lift_openpose(&real, &[], "openpose-real");

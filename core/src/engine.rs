@@ -37,3 +37,15 @@ pub trait Engine: Send + Sync {
     /// persons) and checks the output lengths.
     fn run(&self, batch: &InputBatch) -> Result<RunOutput, EngineError>;
 }
+
+/// A shared engine is an engine: one loaded engine can serve a model and be read elsewhere
+/// (the lift bench records the clips a lift ran through it).
+impl<E: Engine + ?Sized> Engine for std::sync::Arc<E> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+
+    fn run(&self, batch: &InputBatch) -> Result<RunOutput, EngineError> {
+        (**self).run(batch)
+    }
+}

@@ -5,6 +5,15 @@ use crate::step::{train_step_with, AdamW, StepOptions, TrainBatch, TrainableLift
 use crate::{Result, TrainError};
 use potr3d_model::{Config, Lifter};
 
+/// The CPU's model name as `lscpu` shows it (from /proc/cpuinfo): every speed figure is printed
+/// beside it, since the machine varies between sessions.
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
 /// The median (the upper one of an even count); `v` is sorted in place.
 pub fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);

@@ -201,6 +201,15 @@ impl<'a> GraphView<'a> {
         }
     }
 
+    /// The two consumers of `value` (not a graph output), the one of op type `op` first (the
+    /// other is checked by the caller).
+    fn two_consumers(&self, value: &str, op: &str) -> Option<(usize, usize)> {
+        match self.consumers(value) {
+            [a, b] if !self.outputs.contains(&value) => Some(if self.nodes[*a].op_type == op { (*a, *b) } else { (*b, *a) }),
+            _ => None,
+        }
+    }
+
     /// The only consumer of node `i`'s single output, if it has op type `op`.
     fn next(&self, i: usize, op: &str) -> Option<usize> {
         let n = &self.nodes[i];
@@ -437,16 +446,7 @@ impl<'a> GraphView<'a> {
         nodes.extend([mm_o, add_o, res1]);
         // x1 feeds LN2 and the second residual, nothing else.
         let x1 = self.out(res1);
-        let (ln2, res2) = match self.consumers(x1) {
-            [a, b] if !self.outputs.contains(&x1) => {
-                if self.nodes[*a].op_type == "LayerNormalization" {
-                    (*a, *b)
-                } else {
-                    (*b, *a)
-                }
-            }
-            _ => return None,
-        };
+        let (ln2, res2) = self.two_consumers(x1, "LayerNormalization")?;
         if self.layer_norm(ln2, x1, d)? != eps {
             return None;
         }
@@ -457,16 +457,7 @@ impl<'a> GraphView<'a> {
         nodes.extend([ln2, mm1, add1]);
         // Exact GELU: 0.5 * f * (1 + erf(f / sqrt 2)).
         let f = self.out(add1);
-        let (div, mul) = match self.consumers(f) {
-            [a, b] if !self.outputs.contains(&f) => {
-                if self.nodes[*a].op_type == "Div" {
-                    (*a, *b)
-                } else {
-                    (*b, *a)
-                }
-            }
-            _ => return None,
-        };
+        let (div, mul) = self.two_consumers(f, "Div")?;
         let dn = &self.nodes[div];
         if dn.op_type != "Div"
             || dn.input.len() != 2
