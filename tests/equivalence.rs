@@ -32,7 +32,19 @@ fn configs() -> Vec<Config> {
         Config::default(),
         Config { name: "single".into(), dim: 32, heads: 4, layers: 2, t_max: 16, n_max: 1, ..Config::default() },
         // The screen-coordinate input of the models made before person_norm.
-        Config { name: "screen".into(), dim: 16, heads: 2, layers: 1, t_max: 9, n_max: 2, person_norm: false, ..Config::default() },
+        Config {
+            name: "screen".into(),
+            dim: 16,
+            heads: 2,
+            layers: 1,
+            t_max: 9,
+            n_max: 2,
+            person_norm: false,
+            root_from_hips: false,
+            ..Config::default()
+        },
+        // The root anchored at the keypoints' mean, as the models before root_from_hips.
+        Config { name: "mean-anchor".into(), dim: 16, heads: 2, layers: 1, t_max: 9, n_max: 3, root_from_hips: false, ..Config::default() },
     ]
 }
 

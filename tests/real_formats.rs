@@ -147,6 +147,18 @@ fn openpose_body25b_folder_is_read_with_its_layout_told_from_the_content() {
 }
 
 #[test]
+fn openpose_person_seen_from_behind_is_tracked_and_lifted() {
+    // The Pose2Sim balancing trial's cam04 sees the participant from behind: the face points are
+    // missing, and when the person score was the mean over all 17 points (0.49 to 0.55) no track
+    // ever started (0.6): "no person in any of the 100 frames".
+    let (text, poses) =
+        lift_openpose(&repo("tests/data/pose2sim-balancing/cam04_json"), &["--format", "openpose-body25b"], "openpose-behind");
+    assert!(text.contains("OpenPose folder: 100 files, layout BODY_25B (given)"), "{text}");
+    let lifted = poses["frames"].as_array().unwrap().iter().filter(|f| !f["people"].as_array().unwrap().is_empty()).count();
+    assert!(lifted >= 95, "{lifted} of 100 frames lifted\n{text}");
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {

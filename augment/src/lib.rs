@@ -147,8 +147,15 @@ impl Default for AugmentConfig {
             pr_max: PI / 4.0,
             gpt_choices: vec![-1.0, 0.0, 1.5, 3.0],
             gpr_choices: vec![-PI / 6.0, 0.0, PI / 6.0],
-            pt_std: 6.0,
-            size_range: [0.8, 1.15],
+            // People spread over the plane by metres, not tens of metres: with 6 m, half the
+            // clips put someone beyond 7.4 m and the root loss, whose errors grow with depth,
+            // was spent on people 60 px tall.
+            pt_std: 3.0,
+            // Relative to the training rigs, whose legs (hip to ankle) are 0.80 m: a stature of
+            // 1.63 m by Winter's segment ratio (0.491 of the stature). 0.95 to 1.14 gives
+            // statures of 1.55 to 1.86 m, mean 1.70 m and spread 5.5 % (adults of both sexes).
+            // The depth the network learns from a 2D size is only as right as this prior.
+            size_range: [0.95, 1.14],
             flip_probability: 0.5,
             sphere_radius: 0.14,
             // The released POTR-3D code's values.

@@ -55,6 +55,17 @@ pub struct MetricSums {
     pub hip_true: f64,
     #[serde(default)]
     pub width_frames: u64,
+    /// The root's depth error relative to its true depth ((predicted - true) / true, summed
+    /// signed and absolute), its error across the line of sight at the true depth (metres,
+    /// summed) and the frames counted: where the absolute error comes from.
+    #[serde(default)]
+    pub root_depth_signed: f64,
+    #[serde(default)]
+    pub root_depth_abs: f64,
+    #[serde(default)]
+    pub root_lateral: f64,
+    #[serde(default)]
+    pub root_frames: u64,
 }
 
 impl MetricSums {
@@ -76,6 +87,10 @@ impl MetricSums {
         self.hip_pred += o.hip_pred;
         self.hip_true += o.hip_true;
         self.width_frames += o.width_frames;
+        self.root_depth_signed += o.root_depth_signed;
+        self.root_depth_abs += o.root_depth_abs;
+        self.root_lateral += o.root_lateral;
+        self.root_frames += o.root_frames;
     }
 
     pub fn summary(&self) -> Metrics {
@@ -93,6 +108,9 @@ impl MetricSums {
             bone_err_mm: 1000.0 * per(self.bone_err, self.bones),
             shoulder_ratio: ratio(self.shoulder_pred, self.shoulder_true),
             hip_ratio: ratio(self.hip_pred, self.hip_true),
+            root_depth_bias_pct: 100.0 * per(self.root_depth_signed, self.root_frames),
+            root_depth_err_pct: 100.0 * per(self.root_depth_abs, self.root_frames),
+            root_lateral_mm: 1000.0 * per(self.root_lateral, self.root_frames),
         }
     }
 }
@@ -126,6 +144,16 @@ pub struct Metrics {
     pub shoulder_ratio: f64,
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub hip_ratio: f64,
+    /// Mean (predicted - true) / true root depth, percent: below 0 the people come out too near.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub root_depth_bias_pct: f64,
+    /// Mean |predicted - true| / true root depth, percent.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub root_depth_err_pct: f64,
+    /// Mean root error across the line of sight, millimetres: the predicted root's ray against
+    /// the truth at the true depth, so the image-position error alone.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub root_lateral_mm: f64,
 }
 
 /// The value of a diagnostic missing from an older file.
@@ -283,6 +311,15 @@ pub fn accumulate(
             continue;
         }
         let (pr, tr) = (pred[t][0], truth[t][0]);
+        if select(t, 0) && tr[2] > 0.0 {
+            let d = ((pr[2] - tr[2]) / tr[2]) as f64;
+            sums.root_depth_signed += d;
+            sums.root_depth_abs += d.abs();
+            // The predicted root's ray met at the true depth: the image-position error alone.
+            let at = if pr[2] > 0.0 { tr[2] / pr[2] } else { 1.0 };
+            sums.root_lateral += (((pr[0] * at - tr[0]) as f64).powi(2) + ((pr[1] * at - tr[1]) as f64).powi(2)).sqrt();
+            sums.root_frames += 1;
+        }
         for k in 0..pred[t].len() {
             if !select(t, k) {
                 continue;
@@ -340,6 +377,32 @@ pub fn accumulate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_root_error_splits_into_depth_and_lateral() {
+        let truth: Vec<Vec<[f32; 3]>> = (0..4).map(|t| (0..3).map(|k| [t as f32 * 0.1, k as f32, 5.0]).collect()).collect();
+        let far: Vec<Vec<[f32; 3]>> = truth.iter().map(|f| f.iter().map(|q| q.map(|v| v * 1.1)).collect()).collect();
+        let mut s = MetricSums::default();
+        accumulate(&mut s, &far, &truth, &[true; 4], &|_, _| true);
+        let m = s.summary();
+        assert!((m.root_depth_bias_pct - 10.0).abs() < 1e-3 && (m.root_depth_err_pct - 10.0).abs() < 1e-3, "{m:?}");
+        assert!(m.root_lateral_mm.abs() < 1e-3, "{m:?}");
+        // Negative control: a sideways shift is lateral, not depth, and a point on the true ray
+        // has no lateral error (above); errors of both signs cancel in the bias only.
+        let side: Vec<Vec<[f32; 3]>> = truth
+            .iter()
+            .enumerate()
+            .map(|(t, f)| {
+                let s = if t % 2 == 0 { 1.1 } else { 0.9 };
+                f.iter().map(|q| [(q[0] + 0.2) * s, q[1] * s, q[2] * s]).collect()
+            })
+            .collect();
+        let mut s = MetricSums::default();
+        accumulate(&mut s, &side, &truth, &[true; 4], &|_, _| true);
+        let m = s.summary();
+        assert!((m.root_lateral_mm - 200.0).abs() < 1e-2 && m.root_depth_bias_pct.abs() < 1e-3, "{m:?}");
+        assert!((m.root_depth_err_pct - 10.0).abs() < 1e-3, "{m:?}");
+    }
 
     #[test]
     fn a_constant_offset_is_an_absolute_error_only() {

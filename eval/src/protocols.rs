@@ -330,6 +330,19 @@ pub fn markdown(r: &EvalReport) -> String {
         row("baseline: mean pose", &b.mean_pose),
         row("baseline: linear lifter", &b.linear),
         b.fitted_on,
+    ) + &root_table(r)
+}
+
+/// Where the root error comes from: depth (as a fraction of the true depth) or across the line
+/// of sight, for the model and the flat skeleton (the other baselines stand at the model's root).
+fn root_table(r: &EvalReport) -> String {
+    let row = |name: &str, m: &Metrics| {
+        format!("| {name} | {:+.1} | {:.1} | {:.1} |\n", m.root_depth_bias_pct, m.root_depth_err_pct, m.root_lateral_mm)
+    };
+    format!(
+        "\n| root | depth bias (%) | depth error (%) | lateral error (mm) |\n|---|---|---|---|\n{}{}",
+        row("model", &r.all),
+        row("baseline: flat skeleton", &r.baselines.flat)
     )
 }
 

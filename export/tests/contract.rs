@@ -18,7 +18,8 @@ fn configs() -> Vec<Config> {
         tiny.clone(),
         Config::default(),
         Config { name: "single".into(), dim: 32, heads: 4, layers: 2, t_max: 16, n_max: 1, ..Config::default() },
-        Config { name: "screen".into(), person_norm: false, ..tiny.clone() },
+        Config { name: "screen".into(), person_norm: false, root_from_hips: false, ..tiny.clone() },
+        Config { name: "mean-anchor".into(), root_from_hips: false, ..tiny.clone() },
         Config { name: "no-ipst".into(), ipst: false, ..tiny.clone() },
         Config { name: "no-sjtt".into(), sjtt: false, ..tiny },
     ]

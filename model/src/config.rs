@@ -47,6 +47,13 @@ pub struct Config {
     /// is the typical metric RMS spread of a person's keypoints seen by the camera (metres).
     #[serde(default = "default_root_size_prior")]
     pub root_size_prior: f32,
+    /// With `person_norm`: the root's image position is corrected from the midpoint of the two
+    /// hip keypoints where both are valid (the 2D gives the pelvis there, to a pixel or two),
+    /// and from the mean of the valid keypoints elsewhere. `false` (models before this switch):
+    /// always from the mean, which left the root 3 times further off across the line of sight
+    /// than the hips' midpoint.
+    #[serde(default)]
+    pub root_from_hips: bool,
     /// Ablation switch: with `false` the layers have no IPST block (persons never see each
     /// other). Shipped models keep it on.
     #[serde(default = "default_true")]
@@ -88,6 +95,7 @@ impl Default for Config {
             root_depth_prior: default_root_depth_prior(),
             person_norm: true,
             root_size_prior: default_root_size_prior(),
+            root_from_hips: true,
             ipst: true,
             sjtt: true,
         }
@@ -156,6 +164,9 @@ impl Config {
         }
         if !(self.root_size_prior.is_finite() && self.root_size_prior > 0.0 && self.root_size_prior < 100.0) {
             return bad(format!("root_size_prior must be in (0, 100) metres, found {}", self.root_size_prior));
+        }
+        if self.root_from_hips && !(self.person_norm && js.index_of("l_hip").is_some() && js.index_of("r_hip").is_some()) {
+            return bad("root_from_hips needs person_norm and a joint set with l_hip and r_hip".into());
         }
         if !(self.layer_norm_eps > 0.0 && self.layer_norm_eps < 1.0) {
             return bad(format!("layer_norm_eps must be in (0, 1), found {}", self.layer_norm_eps));

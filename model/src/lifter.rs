@@ -4,7 +4,7 @@
 //! ONNX. Shapes in comments: B batch, T frames, N persons, K joints, D width, H heads.
 
 use crate::config::Config;
-use crate::graph::{AttentionParams, BlockParams, Dim, GResult, Graph, LayerNormParams, LinearParams, MlpParams, Param};
+use crate::graph::{AttentionParams, BlockParams, Dim, GResult, Graph, GraphError, LayerNormParams, LinearParams, MlpParams, Param};
 use crate::Result;
 use candle_core::Tensor;
 use candle_nn::{Init, VarBuilder};
@@ -353,8 +353,9 @@ impl Lifter {
             // Depth: a metric size over the 2D size (depth / focal = R / size for a person of RMS
             // spread R), the network correcting the typical R.
             Some(p) => {
+                let anchor = if self.cfg.root_from_hips { self.hips_anchor(g, &screen, &valid5f, &mean_xy)? } else { mean_xy.clone() };
                 let dxy = g.mul(&hx, &p.size)?;
-                let root_xy = g.add(&mean_xy, &dxy)?;
+                let root_xy = g.add(&anchor, &dxy)?;
                 let prior = g.scalar(self.cfg.root_size_prior)?;
                 let metric = g.add(&hz, &prior)?;
                 (root_xy, g.div(&metric, &p.size)?)
@@ -408,6 +409,26 @@ const SIZE_FEATURE_SCALE: f32 = 10.0;
 const SIZE_EPS: f32 = 1e-6;
 
 impl Lifter {
+    /// The midpoint of the two hip keypoints where both are valid, else `mean_xy`.
+    /// screen: [B, T, N, K, 2] with masked keypoints zeroed; valid5f: [B, T, N, K, 1];
+    /// mean_xy: [B, T, N, 1, 2]. Returns [B, T, N, 1, 2].
+    fn hips_anchor<G: Graph>(&self, g: &mut G, screen: &G::T, valid5f: &G::T, mean_xy: &G::T) -> GResult<G::T> {
+        let js = self.cfg.joint_set().map_err(|e| GraphError::Emit(e.to_string()))?;
+        let hip = |name: &str| js.index_of(name).ok_or_else(|| GraphError::Emit(format!("the joint set has no {name}")));
+        let (l, r) = (hip("l_hip")?, hip("r_hip")?);
+        let l_xy = g.slice(screen, 3, l, l + 1)?; // [B, T, N, 1, 2]
+        let r_xy = g.slice(screen, 3, r, r + 1)?;
+        let sum = g.add(&l_xy, &r_xy)?;
+        let half = g.scalar(0.5)?;
+        let mid = g.mul(&sum, &half)?;
+        let l_ok = g.slice(valid5f, 3, l, l + 1)?; // [B, T, N, 1, 1], 1 valid / 0 masked
+        let r_ok = g.slice(valid5f, 3, r, r + 1)?;
+        let both = g.mul(&l_ok, &r_ok)?;
+        let half_c = g.scalar(0.5)?;
+        let both = g.greater_equal(&both, &half_c)?;
+        g.select(&both, &mid, mean_xy)
+    }
+
     /// screen: [B, T, N, K, 2] with masked keypoints zeroed; valid5f: [B, T, N, K, 1];
     /// mean_xy: [B, T, N, 1, 2]; count: [B, T, N, 1, 1] valid keypoints (at least 1);
     /// has_any: [B, T, N, 1, 1] whether the slot holds the person in that frame.

@@ -177,3 +177,52 @@ fn ablation_switches_remove_the_mixing_they_name() {
     assert!(no_ipst < full);
     assert!(Config { ipst: false, ..tiny() }.flops_per_clip(9, 3) < tiny().flops_per_clip(9, 3));
 }
+
+#[test]
+fn the_root_is_placed_from_the_hips_where_both_are_seen() {
+    // The same weights decoded both ways: only the anchor of the root's image position differs,
+    // by the hips' midpoint minus the valid keypoints' mean, and only where both hips are valid.
+    let dev = Device::Cpu;
+    let hips = Lifter::random(&Config { root_from_hips: true, ..tiny() }, 13, &dev).unwrap();
+    let mean = Lifter::random(&Config { root_from_hips: false, ..tiny() }, 13, &dev).unwrap();
+    let (b_n, t_n, n_n, k_n) = (2, 7, 3, 15);
+    let batch = InputBatch::random(b_n, t_n, n_n, k_n, 21);
+    let (_, raw_h) = hips.infer(&batch, &dev).unwrap();
+    let (_, raw_m) = mean.infer(&batch, &dev).unwrap();
+    let threshold = tiny().mask_threshold;
+    let (l, r) = (4, 1); // body15 l_hip, r_hip
+    let (mut anchored, mut fell_back) = (0, 0);
+    for b in 0..b_n {
+        let (w, h) = (batch.image_size[2 * b], batch.image_size[2 * b + 1]);
+        let screen = |x: f32, y: f32| [x * 2.0 / w - 1.0, y * 2.0 / w - h / w];
+        for tn in 0..t_n * n_n {
+            let token = b * t_n * n_n + tn;
+            let valid = |k: usize| batch.confidence[token * k_n + k] >= threshold;
+            let at = |k: usize| screen(batch.keypoints[(token * k_n + k) * 2], batch.keypoints[(token * k_n + k) * 2 + 1]);
+            let count = (0..k_n).filter(|&k| valid(k)).count();
+            let mut m = [0.0f32; 2];
+            for k in (0..k_n).filter(|&k| valid(k)) {
+                let p = at(k);
+                m = [m[0] + p[0] / count as f32, m[1] + p[1] / count as f32];
+            }
+            let want = if valid(l) && valid(r) {
+                anchored += 1;
+                let (a, c) = (at(l), at(r));
+                [(a[0] + c[0]) / 2.0 - m[0], (a[1] + c[1]) / 2.0 - m[1]]
+            } else {
+                fell_back += 1;
+                [0.0, 0.0]
+            };
+            for i in 0..2 {
+                let got = raw_h[token * k_n * 3 + i] - raw_m[token * k_n * 3 + i];
+                assert!((got - want[i]).abs() < 1e-4, "token {token} axis {i}: {got} vs {}", want[i]);
+            }
+            // Depth and the other joints do not depend on the anchor.
+            assert!(
+                max_abs_diff(&raw_h[token * k_n * 3 + 2..(token + 1) * k_n * 3], &raw_m[token * k_n * 3 + 2..(token + 1) * k_n * 3]) < 1e-6
+            );
+        }
+    }
+    // Both cases occurred, so neither branch went untested.
+    assert!(anchored > 0 && fell_back > 0, "anchored {anchored}, fell back {fell_back}");
+}

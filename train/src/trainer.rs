@@ -97,7 +97,13 @@ impl Trainer {
         } else {
             let initial = match &cfg.init_from {
                 None => Lifter::random(&cfg.model, cfg.seed, &device)?,
-                Some(w) => Lifter::load(Path::new(w), Some(&cfg.model), &device)
+                // The stored config may differ from this run's where no tensor depends on it
+                // (a fine-tune may decode the root differently); every tensor must still fit.
+                Some(w) => Lifter::load(Path::new(w), None, &device)
+                    .and_then(|l| {
+                        let tensors = l.params().iter().map(|p| (p.name.clone(), p.value.clone())).collect();
+                        Lifter::from_tensors(&cfg.model, tensors, &device)
+                    })
                     .map_err(|e| file_err(Path::new(w), format!("cannot start from these weights: {e}")))?,
             };
             let model = TrainableLifter::new(&initial, &device)?;

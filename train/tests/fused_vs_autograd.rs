@@ -101,9 +101,12 @@ fn fast_training_gradients_equal_reference_gradients() {
             zero.len(),
             zero
         );
-        // The SJTT query biases come close too: at initialisation the frames of one joint
-        // carry nearly the same key, so shifting every query moves the scores very little.
-        assert!(zero.iter().all(|n| n.ends_with("attn.k.bias") || n.ends_with("sjtt.attn.q.bias")), "unexpected zero gradients: {zero:?}");
+        // The query biases come close too: at initialisation the tokens one query attends
+        // over carry nearly the same key (the frames of one joint in SJTT; on this batch, the
+        // tokens of some SPST and IPST blocks too), so shifting every query
+        // moves the scores very little. Their gradients are still compared, against the
+        // global scale; any other parameter without a gradient is a broken path.
+        assert!(zero.iter().all(|n| n.ends_with("attn.k.bias") || n.ends_with("attn.q.bias")), "unexpected zero gradients: {zero:?}");
         assert!(el <= MODEL_FWD_TOL);
         assert!(worst.0 <= MODEL_GRAD_TOL, "{path}: gradient of {} differs by {:.3e}", worst.1, worst.0);
     }

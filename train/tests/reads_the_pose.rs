@@ -61,7 +61,10 @@ fn overfit(b: &TrainBatch, steps: usize) -> (f64, f64, Lifter) {
     (before, after, model.lifter)
 }
 
-const OVERFIT_STEPS: usize = 600;
+// With the root anchored at the hips (root_from_hips, the default since h6) this batch fits
+// more slowly at first: 33.7 mm after 600 steps against 17.3 mm with the mean anchor, 13.6 mm
+// after 900.
+const OVERFIT_STEPS: usize = 900;
 const OVERFIT_BOUND_M: f64 = 0.03;
 
 #[test]

@@ -71,6 +71,15 @@ fn frame_of_name(name: &str) -> Option<u64> {
     digits.chars().rev().collect::<String>().parse().ok()
 }
 
+/// OpenPose writes no person score: the mean score of the 12 body points (shoulders to
+/// ankles, COCO-17 indices 5 to 16). The 5 face points are left out: a person seen from the
+/// back or the side has them at 0, and with them the mean fell below the tracker's start
+/// score (0.6) for a fully visible person.
+fn person_score(coco17: &[Keypoint2]) -> f32 {
+    let body = &coco17[5..17];
+    body.iter().map(|k| k.score).sum::<f32>() / body.len() as f32
+}
+
 /// One person's raw points, `points` x (x, y, score).
 pub struct RawPerson {
     pub points: Vec<[f32; 3]>,
@@ -232,7 +241,7 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
                         skipped.all_zero += 1;
                         return None;
                     }
-                    let score = keypoints.iter().map(|k| k.score).sum::<f32>() / 17.0;
+                    let score = person_score(&keypoints);
                     Some(PersonDetection { keypoints, score, bbox: None, track_id: p.id, embedding: None })
                 })
                 .collect(),
@@ -313,6 +322,27 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("COCO-18 has 18 points, the files 25"));
+        std::fs::remove_dir_all(dir).ok();
+    }
+
+    #[test]
+    fn a_person_seen_from_the_back_scores_by_the_body() {
+        // BODY_25B: the 5 face points missing (0, 0, 0), the 12 body points at 0.8.
+        let person = |body: f32| {
+            let mut p = [[0f32; 3]; 25];
+            for (j, q) in p.iter_mut().enumerate().take(17).skip(5) {
+                *q = [100.0 + j as f32, 50.0 + 10.0 * j as f32, body];
+            }
+            let nums: Vec<String> = p.iter().flatten().map(|v| v.to_string()).collect();
+            format!("{{\"person_id\": [-1], \"pose_keypoints_2d\": [{}]}}", nums.join(", "))
+        };
+        let dir = folder("back", &[("f.00000.json", person(0.8)), ("f.00001.json", person(0.4))]);
+        let r = read_openpose_folder(&dir, Some(OpenPoseLayout::Body25B)).unwrap();
+        let score = |f: usize| r.detections.frames[f].detections[0].score;
+        // Above the tracker's start score (0.6), where the mean over all 17 points was 0.56.
+        assert!((score(0) - 0.8).abs() < 1e-6, "{}", score(0));
+        // Negative control: a weakly detected body still scores low.
+        assert!((score(1) - 0.4).abs() < 1e-6, "{}", score(1));
         std::fs::remove_dir_all(dir).ok();
     }
 
