@@ -123,6 +123,12 @@ pub struct AugmentConfig {
     pub occlusion_other: OcclusionRule,
     /// Gaussian detector jitter on every keypoint, pixels (standard deviation).
     pub jitter_px: f32,
+    /// Detector-style hips: each 2D hip keypoint is projected from a point this far (metres,
+    /// drawn per person and clip) outward of the hip joint along the line between the hips; the
+    /// 3D targets stay the joints. 2D detectors place hips wider than motion capture's joint
+    /// centres (0.23 m apart against the rigs' 0.13 m on the Pose2Sim trial). [0, 0] is off
+    /// and draws nothing, so clips stay as they were.
+    pub hip_spread: [f32; 2],
     /// Every joint at least this far in front of the camera, metres.
     pub min_depth: f32,
     /// Every root at most this far in front of the camera, metres (PT would otherwise be free to
@@ -163,6 +169,7 @@ impl Default for AugmentConfig {
             occlusion_self: OcclusionRule { drop: 0.05, noise: 0.3, std: 0.2 },
             occlusion_other: OcclusionRule { drop: 0.5, noise: 1.0, std: 1.0 },
             jitter_px: 1.0,
+            hip_spread: [0.0, 0.0],
             min_depth: 0.5,
             max_depth: 30.0,
             max_attempts: 50,
@@ -208,6 +215,9 @@ impl AugmentConfig {
         }
         if !(self.max_depth > self.distance[1] && self.max_depth.is_finite()) {
             return bad(format!("max_depth must exceed the largest initial distance {}", self.distance[1]));
+        }
+        if !(self.hip_spread[0] >= 0.0 && self.hip_spread[0] <= self.hip_spread[1] && self.hip_spread[1] <= 0.2) {
+            return bad(format!("hip_spread must be 0 <= low <= high <= 0.2 m, found {:?}", self.hip_spread));
         }
         if !(0.0..=1.0).contains(&self.flip_probability) || self.max_attempts == 0 {
             return bad("flip_probability in [0, 1] and max_attempts >= 1".into());

@@ -39,6 +39,26 @@ pub fn classify(joints: &[[[f32; 3]; K]], fx: f32, fy: f32, cx: f32, cy: f32, ra
     vis
 }
 
+/// Where a detector sees joint `k`: the joint itself, or for a hip a point `spread` metres
+/// outward of it, away from the other hip.
+fn detector_point(pose: &[[f32; 3]; K], k: usize, spread: f32) -> [f32; 3] {
+    use potr3d_core::skeleton::body15::{L_HIP, R_HIP};
+    let other = match k {
+        L_HIP => R_HIP,
+        R_HIP => L_HIP,
+        _ => return pose[k],
+    };
+    if spread == 0.0 {
+        return pose[k];
+    }
+    let d = [pose[k][0] - pose[other][0], pose[k][1] - pose[other][1], pose[k][2] - pose[other][2]];
+    let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
+    if len < 1e-6 {
+        return pose[k];
+    }
+    std::array::from_fn(|i| pose[k][i] + d[i] / len * spread)
+}
+
 /// Projects the scene and applies the detector model.
 pub fn observe(cfg: &AugmentConfig, scene: Scene, index: u64, rng: &mut Rng) -> Clip {
     let (t, n, persons) = (cfg.frames, cfg.persons_max, scene.persons.len());
@@ -48,6 +68,10 @@ pub fn observe(cfg: &AugmentConfig, scene: Scene, index: u64, rng: &mut Rng) -> 
     let mut joints_cam = vec![0f32; t * n * K * 3];
     let mut visibility = vec![Visibility::Visible; t * n * K];
     let mut perturbed = vec![false; t * n * K];
+    // Detector-style hips, one spread per person (no draw when off: clips stay as they were).
+    let spread: Vec<f32> = (0..persons)
+        .map(|_| if cfg.hip_spread[1] > 0.0 { rng.range(cfg.hip_spread[0] as f64, cfg.hip_spread[1] as f64) as f32 } else { 0.0 })
+        .collect();
     for ti in 0..t {
         let frame: Vec<[[f32; 3]; K]> = scene.persons.iter().map(|p| p[ti]).collect();
         let vis = if cfg.switches.occlusion {
@@ -60,8 +84,12 @@ pub fn observe(cfg: &AugmentConfig, scene: Scene, index: u64, rng: &mut Rng) -> 
                 let idx = (ti * n + pi) * K + k;
                 joints_cam[3 * idx..3 * idx + 3].copy_from_slice(q);
                 visibility[idx] = vis[pi][k];
-                let mut u = cam.fx * q[0] / q[2] + cam.cx;
-                let mut v = cam.fy * q[1] / q[2] + cam.cy;
+                let seen = detector_point(pose, k, spread[pi]);
+                if seen != *q {
+                    perturbed[idx] = true;
+                }
+                let mut u = cam.fx * seen[0] / seen[2] + cam.cx;
+                let mut v = cam.fy * seen[1] / seen[2] + cam.cy;
                 let r_px = cam.fx * cfg.sphere_radius / q[2];
                 let (rule, base): (Option<OcclusionRule>, [f64; 2]) = match (cfg.switches.occlusion, vis[pi][k]) {
                     (false, _) => (None, [0.75, 1.0]),

@@ -164,3 +164,37 @@ fn empty_slots_are_masked_and_switches_turn_things_off() {
     // And some occluded joints were dropped (confidence 0, so masked).
     assert!(on.iter().any(|c| (0..c.visibility.len()).any(|i| c.visibility[i] == Visibility::OccludedByOther && c.confidence[i] == 0.0)));
 }
+
+#[test]
+fn detector_style_hips_widen_the_2d_hips_and_nothing_else() {
+    let base = AugmentConfig { jitter_px: 0.0, switches: Switches { occlusion: false, ..Switches::default() }, ..AugmentConfig::default() };
+    let off = generator(base.clone(), 5).clips(0, 6, 1).unwrap();
+    let on = generator(AugmentConfig { hip_spread: [0.05, 0.05], ..base }, 5).clips(0, 6, 1).unwrap();
+    let (l, r) = (4, 1); // body15 l_hip, r_hip
+    let dist = |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let mut checked = 0;
+    for (a, b) in off.iter().zip(&on) {
+        assert_eq!(a.joints_cam, b.joints_cam, "the 3D targets stay the joints");
+        for t in 0..b.t {
+            for n in 0..b.persons {
+                let (jl, jr) = (b.joint(t, n, l), b.joint(t, n, r));
+                let d: Vec<f32> = (0..3).map(|i| jl[i] - jr[i]).collect();
+                let len = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+                let out = |j: [f32; 3], sign: f32| std::array::from_fn(|i| j[i] + sign * d[i] / len * 0.05);
+                let want_l = b.intrinsics.project(out(jl, 1.0)).unwrap();
+                let want_r = b.intrinsics.project(out(jr, -1.0)).unwrap();
+                assert!(dist(b.keypoint(t, n, l), want_l) < 1e-2 && dist(b.keypoint(t, n, r), want_r) < 1e-2);
+                // Negative control: without the spread the hips are the joints' projections, and
+                // narrower in 2D.
+                assert!(dist(a.keypoint(t, n, l), a.intrinsics.project(jl).unwrap()) < 1e-3);
+                assert!(dist(b.keypoint(t, n, l), b.keypoint(t, n, r)) > dist(a.keypoint(t, n, l), a.keypoint(t, n, r)));
+                // Every other joint is seen where it was.
+                for k in (0..K).filter(|&k| k != l && k != r) {
+                    assert!(dist(a.keypoint(t, n, k), b.keypoint(t, n, k)) < 1e-4);
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked > 100, "{checked}");
+}
