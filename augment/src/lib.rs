@@ -153,9 +153,9 @@ impl Default for AugmentConfig {
             pr_max: PI / 4.0,
             gpt_choices: vec![-1.0, 0.0, 1.5, 3.0],
             gpr_choices: vec![-PI / 6.0, 0.0, PI / 6.0],
-            // People spread over the plane by metres, not tens of metres: with 6 m, half the
-            // clips put someone beyond 7.4 m and the root loss, whose errors grow with depth,
-            // was spent on people 60 px tall.
+            // People spread over the plane by metres, not tens of metres: with 6 m the quality
+            // issue (#13) measured a median root depth of 7.4 m and people 62 px tall at the
+            // 5th percentile, and the root loss, whose errors grow with depth, went there.
             pt_std: 3.0,
             // Relative to the training rigs, whose legs (hip to ankle) are 0.80 m: a stature of
             // 1.63 m by Winter's segment ratio (0.491 of the stature). 0.95 to 1.14 gives

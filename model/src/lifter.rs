@@ -423,9 +423,8 @@ impl Lifter {
         let mid = g.mul(&sum, &half)?;
         let l_ok = g.slice(valid5f, 3, l, l + 1)?; // [B, T, N, 1, 1], 1 valid / 0 masked
         let r_ok = g.slice(valid5f, 3, r, r + 1)?;
-        let both = g.mul(&l_ok, &r_ok)?;
-        let half_c = g.scalar(0.5)?;
-        let both = g.greater_equal(&both, &half_c)?;
+        let both = g.mul(&l_ok, &r_ok)?; // 1 where both are valid, else 0
+        let both = g.greater_equal(&both, &half)?;
         g.select(&both, &mid, mean_xy)
     }
 
