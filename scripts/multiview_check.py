@@ -404,10 +404,12 @@ def flat_skeleton(kps, valid, fx, fy, cx, cy):
 
 # ---------------------------------------------------------------- lifting
 
-def write_input(files, dst, cam, undistort, keep=None, renumber=None):
+def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=None):
     """Copies of OpenPose files into `dst`: undistorted points (scores kept) if `undistort`; with
     `keep` ({frame: person index}), only that person, as person_id 0, and only those frames;
-    with `renumber` ({frame: new frame}), the files named by their new frame numbers."""
+    with `renumber` ({frame: new frame}), the files named by their new frame numbers; with
+    `replace` ({frame: (17, 2) raw px}, needs `keep`), the kept person's COCO-17 points replaced
+    by the finite rows, at score 1."""
     os.makedirs(dst, exist_ok=True)
     for f, path in files.items():
         if keep is not None and f not in keep:
@@ -417,6 +419,9 @@ def write_input(files, dst, cam, undistort, keep=None, renumber=None):
         people = doc["people"] if keep is None else ([dict(doc["people"][keep[f]], person_id=[0])] if keep[f] is not None else [])
         for p in people:
             a = np.array(p["pose_keypoints_2d"], float).reshape(-1, 3)
+            if replace is not None and replace.get(f) is not None:
+                ok = np.isfinite(replace[f]).all(1)
+                a[:17][ok] = np.concatenate([replace[f][ok], np.ones((ok.sum(), 1))], 1)
             if undistort:
                 seen = a[:, 2] > 0
                 a[seen, :2] = undistort_px(a[seen, :2], cam)
@@ -626,7 +631,10 @@ def main():
                "reference_lengths_m": lengths, "cameras": cam_out, "variants": {}, "commands": []}
 
     # Per camera, per input variant.
-    variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps")]
+    # "ref2d" feeds the reference's own projection (the triangulated COCO-17 points, detections
+    # where a point was not triangulated): what is left of the gap without the detector's noise.
+    variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps"),
+                ("participant ids, the reference's exact 2D", "ref2d")]
     pooled = {v: {} for _, v in variants}
     tables = {v: [] for _, v in variants}
     for c, cam in enumerate(cams):
@@ -644,10 +652,11 @@ def main():
                 fr = complete
             else:
                 # 30 fps: every second frame, renumbered so that the lifter sees no gaps.
-                fr = complete if v == "ids" else [f for f in complete if f % 2 == 0]
-                renumber = None if v == "ids" else {f: f // 2 for f in fr}
+                fr = [f for f in complete if f % 2 == 0] if v == "ids_30fps" else complete
+                renumber = {f: f // 2 for f in fr} if v == "ids_30fps" else None
+                replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
                 folder = os.path.join(a.out, "inputs", v, names[c])
-                write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber)
+                write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace)
             pred, trk, cmd, error = lift(a.binary, a.model, folder, cam, a.out, f"{v}.{names[c]}")
             if v == "ids_30fps":
                 back = {n: f for f, n in renumber.items()}
@@ -676,10 +685,11 @@ def main():
     head = results["variants"]["ids"]["pooled"]
     md += ["#### Per joint, participant ids, all cameras pooled: PA error (mm, mean over frames) and depth extent", "",
            "| scored | " + " | ".join(CMP_NAMES) + " | depth extent ratio (median) |", "|---" * 15 + "|"]
-    for k, name in ROWS[:2] + ROWS[6:8]:
-        if head.get(k, {}).get("frames"):
-            md.append(f"| {name} | " + " | ".join(f"{head[k][f'pa_{j}_mm']['mean']:.0f}" for j in CMP_NAMES)
-                      + f" | {head[k]['depth_extent_ratio']['median']:.2f} |")
+    exact = results["variants"]["ref2d"]["pooled"]
+    for name, h in [(n, head.get(k, {})) for k, n in ROWS[:2] + ROWS[6:8]] + [("model on the reference's exact 2D", exact.get("model", {}))]:
+        if h.get("frames"):
+            md.append(f"| {name} | " + " | ".join(f"{h[f'pa_{j}_mm']['mean']:.0f}" for j in CMP_NAMES)
+                      + f" | {h['depth_extent_ratio']['median']:.2f} |")
     md.append("")
     pa, pa_flat = head["model"]["pa_mpjpe_mm"]["mean"], head["flat"]["pa_mpjpe_mm"]["mean"]
     md.append(f"**PA-MPJPE on real detections (participant ids, all cameras pooled, mean over frames): {pa:.1f} mm** "

@@ -65,6 +65,7 @@ pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[Str
             theta: 0.0,
             alpha: 0.0,
             beta: 0.0,
+            limb_donor: None,
         })
         .collect();
     Some(Scene { image, intrinsics: cam, persons: placed, people, camera_height, gamma: 0.0, phi, plane })

@@ -20,6 +20,7 @@
 pub mod dataset;
 pub mod geometry;
 pub mod group;
+pub mod limbs;
 pub mod occlusion;
 pub mod scene;
 
@@ -129,6 +130,10 @@ pub struct AugmentConfig {
     /// centres (0.23 m apart against the rigs' 0.13 m on the Pose2Sim trial). [0, 0] is off
     /// and draws nothing, so clips stay as they were.
     pub hip_spread: [f32; 2],
+    /// Limb mixing ([`limbs`]): the probability that a person takes the bone directions of 1 to
+    /// 4 of its limbs (a uniform non-empty subset) from another motion window, to cover poses
+    /// the motion capture does not hold. 0 is off and draws nothing, so clips stay as they were.
+    pub limb_mix: f64,
     /// Every joint at least this far in front of the camera, metres.
     pub min_depth: f32,
     /// Every root at most this far in front of the camera, metres (PT would otherwise be free to
@@ -170,6 +175,7 @@ impl Default for AugmentConfig {
             occlusion_other: OcclusionRule { drop: 0.5, noise: 1.0, std: 1.0 },
             jitter_px: 1.0,
             hip_spread: [0.0, 0.0],
+            limb_mix: 0.0,
             min_depth: 0.5,
             max_depth: 30.0,
             max_attempts: 50,
@@ -219,8 +225,8 @@ impl AugmentConfig {
         if !(self.hip_spread[0] >= 0.0 && self.hip_spread[0] <= self.hip_spread[1] && self.hip_spread[1] <= 0.2) {
             return bad(format!("hip_spread must be 0 <= low <= high <= 0.2 m, found {:?}", self.hip_spread));
         }
-        if !(0.0..=1.0).contains(&self.flip_probability) || self.max_attempts == 0 {
-            return bad("flip_probability in [0, 1] and max_attempts >= 1".into());
+        if !(0.0..=1.0).contains(&self.flip_probability) || !(0.0..=1.0).contains(&self.limb_mix) || self.max_attempts == 0 {
+            return bad("flip_probability and limb_mix in [0, 1], and max_attempts >= 1".into());
         }
         Ok(())
     }
@@ -248,6 +254,9 @@ pub struct PersonRecord {
     pub theta: f32,
     pub alpha: f32,
     pub beta: f32,
+    /// Where the limbs came from when the person was limb-mixed (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub limb_donor: Option<limbs::LimbDonor>,
 }
 
 /// One training clip, slots beyond `persons` empty (confidence 0).
@@ -338,13 +347,25 @@ impl Generator {
         (s, (w - before) as usize)
     }
 
+    /// A limb donor for one person: with probability `limb_mix`, a window and a non-empty set
+    /// of limbs. Draws nothing when limb mixing is off.
+    fn draw_donor(&self, rng: &mut Rng) -> Option<limbs::LimbPick> {
+        if self.cfg.limb_mix <= 0.0 || !rng.bernoulli(self.cfg.limb_mix) {
+            return None;
+        }
+        let (seq, start) = self.draw_window(rng);
+        let mask = 1 + rng.below(15);
+        Some(limbs::LimbPick { seq, start, limbs: std::array::from_fn(|i| mask & (1 << i) != 0) })
+    }
+
     /// Clip number `index` of this generator's endless stream.
     pub fn clip(&self, index: u64) -> Result<Clip, AugmentError> {
         let mut rng = Rng::stream(self.seed, index);
         for _ in 0..self.cfg.max_attempts {
             let n = self.cfg.persons_min + rng.below(self.cfg.persons_max - self.cfg.persons_min + 1);
             let picks: Vec<(usize, usize)> = (0..n).map(|_| self.draw_window(&mut rng)).collect();
-            if let Some(scene) = Scene::compose(&self.cfg, &self.seqs, &picks, &mut rng) {
+            let donors: Vec<Option<limbs::LimbPick>> = (0..n).map(|_| self.draw_donor(&mut rng)).collect();
+            if let Some(scene) = Scene::compose(&self.cfg, &self.seqs, &picks, &donors, &mut rng) {
                 return Ok(occlusion::observe(&self.cfg, scene, index, &mut rng));
             }
         }

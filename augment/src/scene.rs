@@ -1,6 +1,7 @@
 //! Composing persons into one camera-space scene: placement, then PR, GPT, GPR and PT.
 
 use crate::geometry::{add, apply, dot, fit_plane, rotate_about, rotation, scale, sub, Plane, V3};
+use crate::limbs::{mix_limbs, LimbDonor, LimbPick};
 use crate::{AugmentConfig, PersonRecord, Sequence, K};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::rng::Rng;
@@ -92,9 +93,16 @@ pub fn is_valid(frames: &[[V3; K]], cam: &Intrinsics, image: ImageSize, depth: [
 }
 
 impl Scene {
-    /// Composes one scene from `picks` (sequence, start frame). `None` when the draw gives no
-    /// valid scene (the caller draws again).
-    pub fn compose(cfg: &AugmentConfig, seqs: &[Sequence], picks: &[(usize, usize)], rng: &mut Rng) -> Option<Scene> {
+    /// Composes one scene from `picks` (sequence, start frame), each person's limbs mixed from
+    /// its entry in `donors` where there is one. `None` when the draw gives no valid scene (the
+    /// caller draws again).
+    pub fn compose(
+        cfg: &AugmentConfig,
+        seqs: &[Sequence],
+        picks: &[(usize, usize)],
+        donors: &[Option<LimbPick>],
+        rng: &mut Rng,
+    ) -> Option<Scene> {
         let sw = cfg.switches;
         let t = cfg.frames;
         // Camera.
@@ -109,12 +117,21 @@ impl Scene {
         // Placement: each person on the floor y = camera_height (camera space, y down).
         let mut persons = Vec::with_capacity(picks.len());
         let mut people = Vec::with_capacity(picks.len());
-        for &(si, start) in picks {
+        for (i, &(si, start)) in picks.iter().enumerate() {
             let seq = &seqs[si];
             let flipped = sw.flip && rng.bernoulli(cfg.flip_probability);
             let size = if sw.body_size { uniform(rng, cfg.size_range) } else { 1.0 };
             let azimuth = rng.range(0.0, std::f64::consts::TAU) as f32;
-            let mut frames: Vec<[V3; K]> = seq.frames[start..start + t].iter().map(|p| if flipped { flip_pose(p) } else { *p }).collect();
+            let donor = donors.get(i).copied().flatten();
+            let mut frames: Vec<[V3; K]> = seq.frames[start..start + t]
+                .iter()
+                .enumerate()
+                .map(|(f, p)| match donor {
+                    Some(d) => mix_limbs(p, &seqs[d.seq].frames[d.start + f], d.limbs),
+                    None => *p,
+                })
+                .map(|p| if flipped { flip_pose(&p) } else { p })
+                .collect();
             // World (Y up) -> the motion's floor point under its mean root.
             let floor = frames.iter().flat_map(|p| ANKLES.map(|a| p[a][1])).fold(f32::INFINITY, f32::min);
             let m = mean_root(&frames);
@@ -142,6 +159,7 @@ impl Scene {
                 theta: 0.0,
                 alpha: 0.0,
                 beta: 0.0,
+                limb_donor: donor.map(|d| LimbDonor { source: seqs[d.seq].name.clone(), start_frame: d.start, limbs: d.limbs }),
             });
         }
 

@@ -198,3 +198,81 @@ fn detector_style_hips_widen_the_2d_hips_and_nothing_else() {
     }
     assert!(checked > 100, "{checked}");
 }
+
+/// Bone lengths of a body15 pose, parent order.
+fn bones(p: &[[f32; 3]; K]) -> Vec<f32> {
+    potr3d_core::BODY15.parents.iter().enumerate().skip(1).map(|(j, &a)| norm3(sub3(p[j], p[a as usize]))).collect()
+}
+fn sub3(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+fn norm3(a: [f32; 3]) -> f32 {
+    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+}
+
+#[test]
+fn a_mixed_limb_keeps_the_base_bones_and_bends_as_the_donor_does() {
+    use potr3d_augment::geometry::{apply, rotation};
+    use potr3d_augment::limbs::{mix_limbs, LIMBS};
+    let seqs = motions();
+    let base = seqs[0].frames[10];
+    // Another walker: another size and phase.
+    let donor = seqs[3].frames[37];
+    // The donor turned and moved anywhere: the body frame makes that irrelevant.
+    let turn = rotation([0.3, 1.0, -0.2], 2.1);
+    let moved: [[f32; 3]; K] = donor.map(|q| {
+        let r = apply(&turn, q);
+        [r[0] + 4.0, r[1] - 1.0, r[2] + 7.0]
+    });
+    for mask in 1..16u32 {
+        let limbs = std::array::from_fn(|i| mask & (1 << i) != 0);
+        let out = mix_limbs(&base, &donor, limbs);
+        let b = (bones(&out), bones(&base));
+        assert!(b.0.iter().zip(&b.1).all(|(x, y)| (x - y).abs() < 1e-5), "bone lengths {b:?}");
+        let again = mix_limbs(&base, &moved, limbs);
+        assert!(out.iter().zip(&again).all(|(p, q)| norm3(sub3(*p, *q)) < 1e-4), "depends on where the donor stands");
+        for (i, limb) in LIMBS.iter().enumerate() {
+            let changed = limb[1..].iter().map(|&j| norm3(sub3(out[j], base[j]))).fold(0.0, f32::max);
+            if limbs[i] {
+                assert!(changed > 0.02, "limb {i} mixed but moved only {changed} m");
+            } else {
+                assert_eq!(changed, 0.0, "limb {i} not mixed but moved");
+            }
+        }
+        // Torso and head stay the base's.
+        for j in [0, 1, 4, 7, 8, 9, 12] {
+            assert_eq!(out[j], base[j]);
+        }
+    }
+    // Negative controls: no limbs, or the base as its own donor, change nothing.
+    assert_eq!(mix_limbs(&base, &donor, [false; 4]), base);
+    let own = mix_limbs(&base, &base, [true; 4]);
+    assert!(own.iter().zip(&base).all(|(p, q)| norm3(sub3(*p, *q)) < 1e-5));
+}
+
+#[test]
+fn limb_mixing_is_off_by_default_and_keeps_each_skeleton_rigid_when_on() {
+    let base = AugmentConfig { jitter_px: 0.0, ..AugmentConfig::default() };
+    let off = generator(base.clone(), 6).clips(0, 20, 1).unwrap();
+    assert!(off.iter().all(|c| c.people.iter().all(|p| p.limb_donor.is_none())));
+    let on = generator(AugmentConfig { limb_mix: 1.0, ..base.clone() }, 6).clips(0, 20, 2).unwrap();
+    let mut mixed = 0;
+    for c in &on {
+        for (n, rec) in c.people.iter().enumerate() {
+            let donor = rec.limb_donor.as_ref().expect("limb_mix 1 mixes everyone");
+            assert!(donor.limbs.iter().any(|&l| l));
+            // The skeleton is the base's: every bone keeps its length through the clip.
+            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
+            let first = bones(&pose(0));
+            for t in 1..c.t {
+                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
+            }
+            mixed += 1;
+        }
+    }
+    assert!(mixed >= 20, "{mixed}");
+    // The mixed stream differs from the unmixed one (the control that the switch does something).
+    assert!(on.iter().zip(&off).any(|(a, b)| a.joints_cam != b.joints_cam));
+    // The setting is refused outside [0, 1].
+    assert!(Generator::new(AugmentConfig { limb_mix: 1.5, ..base }, motions(), 1).is_err());
+}

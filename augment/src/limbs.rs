@@ -1,0 +1,76 @@
+//! Limb mixing: poses the motion capture does not hold, made from the poses it does.
+//!
+//! A person keeps its own torso, head and bone lengths, and takes the bone directions of one or
+//! more limbs from a donor motion, frame by frame, measured in each body's own frame (so the
+//! donor's facing and position do not matter). The multi-view check found the real balancing
+//! poses 90 mm (PA-MPJPE, median 95) from their nearest training pose, where a training pose's
+//! nearest pose in another motion is 13 mm (median) away: the lifter cannot draw what it never
+//! saw. Both windows are smooth in time, so the mixed motion is too.
+
+use crate::geometry::{add, apply, cross, dot, norm, normalize, scale, sub, V3};
+use crate::K;
+use potr3d_core::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
+use serde::{Deserialize, Serialize};
+
+/// The four limbs as (attachment, middle, end) joints of body15: right leg, left leg, left arm,
+/// right arm. The attachment (hip or shoulder) stays the base's.
+pub const LIMBS: [[usize; 3]; 4] = [[1, 2, 3], [4, 5, 6], [9, 10, 11], [12, 13, 14]];
+
+/// Where a mixed person's limbs came from, kept for inspection and tests.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LimbDonor {
+    pub source: String,
+    pub start_frame: usize,
+    /// Which of [`LIMBS`] came from the donor.
+    pub limbs: [bool; 4],
+}
+
+/// A drawn donor: a window of motion `seq` from `start`, and the limbs it gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LimbPick {
+    pub seq: usize,
+    pub start: usize,
+    pub limbs: [bool; 4],
+}
+
+/// A pose's body frame as rows (across from right to left, up the spine, forward), with the
+/// across axis through `pair` (the hips for the legs, the shoulders for the arms, so a limb
+/// follows the part of the body it hangs from). `None` when the pose is degenerate.
+fn body_frame(p: &[V3; K], pair: (usize, usize)) -> Option<[V3; 3]> {
+    let across = sub(p[pair.0], p[pair.1]);
+    let spine = sub(p[THORAX], p[PELVIS]);
+    if norm(across) < 1e-4 || norm(spine) < 1e-4 {
+        return None;
+    }
+    let x = normalize(across);
+    let up = sub(spine, scale(x, dot(spine, x)));
+    if norm(up) < 1e-4 {
+        return None;
+    }
+    let y = normalize(up);
+    Some([x, y, cross(x, y)])
+}
+
+/// `frame` transposed times `v`: a body-frame vector back to the world.
+fn to_world(frame: &[V3; 3], v: V3) -> V3 {
+    add(add(scale(frame[0], v[0]), scale(frame[1], v[1])), scale(frame[2], v[2]))
+}
+
+/// `base` with each limb flagged in `limbs` bent as `donor` bends it: every bone of the limb
+/// keeps the base's length and takes the donor's direction in the body frame. The base unchanged
+/// where either body frame is degenerate.
+pub fn mix_limbs(base: &[V3; K], donor: &[V3; K], limbs: [bool; 4]) -> [V3; K] {
+    let mut out = *base;
+    for (limb, _) in LIMBS.iter().zip(limbs).filter(|(_, on)| *on) {
+        let pair = if limb[0] == R_HIP || limb[0] == L_HIP { (L_HIP, R_HIP) } else { (L_SHOULDER, R_SHOULDER) };
+        let (Some(fb), Some(fd)) = (body_frame(base, pair), body_frame(donor, pair)) else {
+            continue;
+        };
+        for bone in limb.windows(2) {
+            let (a, b) = (bone[0], bone[1]);
+            let local = apply(&fd, normalize(sub(donor[b], donor[a])));
+            out[b] = add(out[a], scale(to_world(&fb, local), norm(sub(base[b], base[a]))));
+        }
+    }
+    out
+}
