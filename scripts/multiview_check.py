@@ -46,6 +46,11 @@ reference triangulated from the other views of the same detections.
 
 Usage: scripts/multiview_check.py POTR3D_BIN MODEL.onnx [--data tests/data/pose2sim-balancing]
        [--out DIR] [--distortion pose2sim|qualisys|none] [--reference-cams cam01_json,...]
+       [--participant K]
+A multi-participant trial (tests/data/pose2sim-participants: a child and an adult) is scored
+one participant at a time (`--participant K`): per frame each person is associated in turn
+among the detections the ones before it left, and linked from frame to frame by its
+triangulated mid-hip.
 Prints markdown tables; writes DIR/multiview_check.json and DIR/multiview_check.md (numpy only).
 """
 import argparse, glob, itertools, json, os, re, subprocess, sys
@@ -57,6 +62,8 @@ ASSOC_MAX_PX = 20.0      # reproj_error_threshold_association of the demo's Conf
 POINT_MAX_PX = 15.0      # reproj_error_threshold_triangulation of the demo's Config.toml
 EPIPOLAR_RATIO = 1.5     # a camera this much less consistent than the pairs without it is left out of the reference
 MATCH_MAX_PX = 40.0      # a 2D person is the participant when this close to the reference's reprojection
+ZOOM_FOCAL_OVER_W = 1.2  # the focal length (x image width) the zoomed-out variant emulates
+LINK_MAX_M = 0.3         # a participant's mid-hip moves less than this between frames (60 fps)
 UNDISTORT_MIN_PX = 1.0   # lift undistorted copies when distortion moves a detection by more than this
 TORSO_M, SPREAD_M = 0.46, 0.36   # eval/src/baselines.rs TYPICAL_TORSO_M, TYPICAL_SPREAD_M
 
@@ -181,7 +188,9 @@ def read_openpose(folder):
     out, files = {}, {}
     for f in sorted(glob.glob(os.path.join(folder, "*.json"))):
         people = json.load(open(f))["people"]
-        out[frame_of(f)] = [np.array(p["pose_keypoints_2d"], float).reshape(-1, 3) for p in people]
+        # A person with no keypoints (OpenPose writes some) stays, as 25 unseen points, so the
+        # indices stay those of the file.
+        out[frame_of(f)] = [np.array(p["pose_keypoints_2d"] or [0.0] * 75, float).reshape(-1, 3) for p in people]
         files[frame_of(f)] = f
     return out, files
 
@@ -220,31 +229,70 @@ def usable(p):
     return (p[:17, 2] >= SCORE_MIN).sum() >= 6
 
 
+def best_combo(cams, dets, f, views, taken):
+    """Frame f's index of one person in each of `views` (None where absent), skipping the
+    detections in `taken` (a set per camera): the combination whose triangulation reprojects
+    best, less the views then over ASSOC_MAX_PX. None when no combination has 2 views."""
+    cands = [([i for i, p in enumerate(dets[c].get(f, [])) if usable(p) and i not in taken[c]] or [None]) if c in views else [None]
+             for c in range(len(cams))]
+    best = None
+    for combo in itertools.product(*cands):
+        obs = [None if i is None else dets[c][f][i][:17] for c, i in enumerate(combo)]
+        if sum(o is not None for o in obs) < 2:
+            continue
+        X, used, err = triangulate_person(cams, obs)
+        if used[LIMBS].any() and (best is None or np.nanmedian(err[LIMBS]) < best[0]):
+            best = (np.nanmedian(err[LIMBS]), list(combo), err, used)
+    if best is None:
+        return None
+    _, combo, err, used = best
+    bad = [c for c in range(len(cams)) if combo[c] is not None
+           and (not used[LIMBS, c].any() or np.nanmedian(err[LIMBS, c]) > ASSOC_MAX_PX)]
+    if sum(i is not None for i in combo) - len(bad) >= 2:
+        for c in bad:
+            combo[c] = None
+    return combo
+
+
 def associate(cams, dets, frames, views):
-    """Per frame, the index of the participant in each of `views` (None where absent), the one
-    combination whose triangulation reprojects best, less the views then over ASSOC_MAX_PX."""
+    """Per frame, the participant's combination (`best_combo`): the one person of a single-participant trial."""
     chosen = {}
     for f in frames:
-        cands = [([i for i, p in enumerate(dets[c].get(f, [])) if usable(p)] or [None]) if c in views else [None]
-                 for c in range(len(cams))]
-        best = None
-        for combo in itertools.product(*cands):
-            obs = [None if i is None else dets[c][f][i][:17] for c, i in enumerate(combo)]
-            if sum(o is not None for o in obs) < 2:
-                continue
-            X, used, err = triangulate_person(cams, obs)
-            if used[LIMBS].any() and (best is None or np.nanmedian(err[LIMBS]) < best[0]):
-                best = (np.nanmedian(err[LIMBS]), list(combo), err, used)
-        if best is None:
-            continue
-        _, combo, err, used = best
-        bad = [c for c in range(len(cams)) if combo[c] is not None
-               and (not used[LIMBS, c].any() or np.nanmedian(err[LIMBS, c]) > ASSOC_MAX_PX)]
-        if sum(i is not None for i in combo) - len(bad) >= 2:
-            for c in bad:
-                combo[c] = None
-        chosen[f] = combo
+        combo = best_combo(cams, dets, f, views, [set() for _ in cams])
+        if combo is not None:
+            chosen[f] = combo
     return chosen
+
+
+def associate_people(cams, dets, frames, views, people):
+    """Participant tracks of a multi-participant trial, longest first: per frame up to `people`
+    combinations (the best, then the best among the detections the others left), each linked to
+    the track whose last triangulated mid-hip is nearest (within LINK_MAX_M), else a new track."""
+    tracks, last = [], []
+    for f in frames:
+        taken, found = [set() for _ in cams], []
+        for _ in range(people):
+            combo = best_combo(cams, dets, f, views, taken)
+            if combo is None:
+                break
+            for c, i in enumerate(combo):
+                if i is not None:
+                    taken[c].add(i)
+            X, _, _ = triangulate_person(cams, [None if i is None else dets[c][f][i][:17] for c, i in enumerate(combo)])
+            root = 0.5 * (X[C_LHIP] + X[C_RHIP])
+            if np.isfinite(root).all():
+                found.append((combo, root))
+        free = set(range(len(tracks)))
+        for combo, root in found:
+            near = [(np.linalg.norm(last[t] - root), t) for t in free]
+            d, t = min(near) if near else (np.inf, None)
+            if d > LINK_MAX_M:
+                tracks.append({})
+                last.append(root)
+                t = len(tracks) - 1
+            tracks[t][f], last[t] = combo, root
+            free.discard(t)
+    return sorted(tracks, key=len, reverse=True)
 
 
 def triangulate(cams, dets, chosen, views):
@@ -404,12 +452,13 @@ def flat_skeleton(kps, valid, fx, fy, cx, cy):
 
 # ---------------------------------------------------------------- lifting
 
-def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=None):
+def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=None, zoom=1.0):
     """Copies of OpenPose files into `dst`: undistorted points (scores kept) if `undistort`; with
     `keep` ({frame: person index}), only that person, as person_id 0, and only those frames;
     with `renumber` ({frame: new frame}), the files named by their new frame numbers; with
     `replace` ({frame: (17, 2) raw px}, needs `keep`), the kept person's COCO-17 points replaced
-    by the finite rows, at score 1."""
+    by the finite rows, at score 1; with `zoom`, every point scaled by it about the principal
+    point (the same camera with its focal length times `zoom`)."""
     os.makedirs(dst, exist_ok=True)
     for f, path in files.items():
         if keep is not None and f not in keep:
@@ -422,9 +471,12 @@ def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=No
             if replace is not None and replace.get(f) is not None:
                 ok = np.isfinite(replace[f]).all(1)
                 a[:17][ok] = np.concatenate([replace[f][ok], np.ones((ok.sum(), 1))], 1)
+            seen = a[:, 2] > 0
             if undistort:
-                seen = a[:, 2] > 0
                 a[seen, :2] = undistort_px(a[seen, :2], cam)
+            if zoom != 1.0:
+                c = cam["K"][:2, 2]
+                a[seen, :2] = c + zoom * (a[seen, :2] - c)
             p["pose_keypoints_2d"] = [round(float(x), 3) for x in a.reshape(-1)]
         doc["people"] = people
         json.dump(doc, open(os.path.join(dst, name), "w"))
@@ -537,6 +589,7 @@ def main():
     ap.add_argument("--out", default="out/multiview_check")
     ap.add_argument("--distortion", choices=["pose2sim", "qualisys", "none"], default="pose2sim")
     ap.add_argument("--reference-cams", help="comma-separated camera folders to triangulate from (default: the consistent ones)")
+    ap.add_argument("--participant", type=int, help="in a multi-participant trial, score participant K (0: the longest track, 1: the next)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
 
@@ -550,14 +603,22 @@ def main():
     nc = len(cams)
 
     # Reference: association, consistency, triangulation.
-    chosen_all = associate(cams, dets, frames, set(range(nc)))
+    if a.participant is None:
+        chosen_all = associate(cams, dets, frames, set(range(nc)))
+    else:
+        tracks = associate_people(cams, dets, frames, set(range(nc)), max(2, a.participant + 1))
+        print(f"participant tracks (frames): {[len(t) for t in tracks]}", file=sys.stderr)
+        chosen_all = tracks[a.participant]
     E = epipolar_matrix(cams, dets, chosen_all)
     _, errs_all = triangulate(cams, dets, chosen_all, set(range(nc)))
     if a.reference_cams:
         views = {names.index(n) for n in a.reference_cams.split(",")}
     else:
         views = set(range(nc)) - set(inconsistent_cams(E))
-    chosen = associate(cams, dets, frames, views) if views != set(range(nc)) else chosen_all
+    if a.participant is None:
+        chosen = associate(cams, dets, frames, views) if views != set(range(nc)) else chosen_all
+    else:   # the same person's detections, less the views left out
+        chosen = {f: [i if c in views else None for c, i in enumerate(combo)] for f, combo in chosen_all.items()}
     ref, errs = triangulate(cams, dets, chosen, views)
     refined = {}
     for c in sorted(set(range(nc)) - views):
@@ -596,7 +657,8 @@ def main():
     lengths = {k: float(np.median([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in complete])) for k, (i, j) in bones.items()}
     lengths["torso"] = float(np.median([np.linalg.norm(0.5 * (R13s[f][7] + R13s[f][10]) - R13s[f][0]) for f in complete]))
 
-    md = [f"### Multi-view check: {a.model} on {a.data} (distortion read as `{a.distortion}`)", "",
+    who = "" if a.participant is None else f", participant {a.participant} ({len(chosen_all)} frames)"
+    md = [f"### Multi-view check: {a.model} on {a.data}{who} (distortion read as `{a.distortion}`)", "",
           "#### Calibration and reference", "",
           "Median epipolar distance of the associated limb keypoints, px (rows, columns: " + ", ".join(names) + "):", ""]
     md += ["| | " + " | ".join(names) + " |", "|---" * (nc + 1) + "|"]
@@ -625,16 +687,19 @@ def main():
                         "reproj_median_px": float(np.median(e)), "reproj_p90_px": float(np.percentile(e, 90)), "points": len(e)})
     md += ["", f"Frames: {len(frames)}; triangulated: {len(ref)}; with all 13 compared joints: {len(complete)}. Reference median "
            "lengths (m): " + ", ".join(f"{k} {v:.3f}" for k, v in lengths.items()) + ".", ""]
-    results = {"model": a.model, "data": a.data, "distortion": a.distortion, "frames": len(frames), "frames_triangulated": len(ref),
+    results = {"model": a.model, "data": a.data, "participant": a.participant, "distortion": a.distortion, "frames": len(frames), "frames_triangulated": len(ref),
                "frames_complete": len(complete), "reference_cameras": [names[c] for c in sorted(views)], "refined_cameras": refined,
                "epipolar_median_px": {names[r]: {names[c]: (None if r == c else float(E[r, c])) for c in range(nc)} for r in range(nc)},
                "reference_lengths_m": lengths, "cameras": cam_out, "variants": {}, "commands": []}
 
     # Per camera, per input variant.
+    # "ids_zoom" scales the detections about the principal point to the focal length the data
+    # engine's range holds (the camera's focal is 1.54 x the width, beyond its 0.6 to 1.3).
     # "ref2d" feeds the reference's own projection (the triangulated COCO-17 points, detections
     # where a point was not triangulated): what is left of the gap without the detector's noise.
     variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps"),
-                ("participant ids, the reference's exact 2D", "ref2d")]
+                ("participant ids, the reference's exact 2D", "ref2d"),
+                (f"participant ids, zoomed out to a focal length of {ZOOM_FOCAL_OVER_W} x width", "ids_zoom")]
     pooled = {v: {} for _, v in variants}
     tables = {v: [] for _, v in variants}
     for c, cam in enumerate(cams):
@@ -655,15 +720,17 @@ def main():
                 fr = [f for f in complete if f % 2 == 0] if v == "ids_30fps" else complete
                 renumber = {f: f // 2 for f in fr} if v == "ids_30fps" else None
                 replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
+                zoom = ZOOM_FOCAL_OVER_W * cam["size"][0] / cam["K"][0, 0] if v == "ids_zoom" else 1.0
                 folder = os.path.join(a.out, "inputs", v, names[c])
-                write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace)
-            pred, trk, cmd, error = lift(a.binary, a.model, folder, cam, a.out, f"{v}.{names[c]}")
+                write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace, zoom)
+            seen_by = cam if v != "ids_zoom" else dict(cam, K=cam["K"] @ np.diag([zoom, zoom, 1.0]))
+            pred, trk, cmd, error = lift(a.binary, a.model, folder, seen_by, a.out, f"{v}.{names[c]}")
             if v == "ids_30fps":
                 back = {n: f for f, n in renumber.items()}
                 pred = {back[n]: p for n, p in pred.items() if n in back}   # frames the lifter reports for gaps are left out
                 trk = {back[n]: t for n, t in trk.items() if n in back}
             results["commands"].append(" ".join(cmd))
-            rows, track_ids = score_camera(pred, trk, cam, ref, refc, fr, not undistort)
+            rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, fr, not undistort)
             if v == "ids":
                 rows.update(controls)
             for k, r in rows.items():
