@@ -159,6 +159,22 @@ fn openpose_person_seen_from_behind_is_tracked_and_lifted() {
 }
 
 #[test]
+fn openpose_persons_with_no_keypoints_are_skipped_and_both_participants_lifted() {
+    // The Pose2Sim two-participant trial's cam01 holds persons written with an empty
+    // pose_keypoints_2d (frame 1 first). The reader refused the whole folder ("has 0 numbers"),
+    // and telling the layout from the content then indexed the empty person.
+    let dir = repo("tests/data/pose2sim-participants/cam01_json");
+    let empty = std::fs::read_to_string(dir.join("cam01.0001.json")).unwrap();
+    assert!(empty.contains("\"pose_keypoints_2d\": []"), "the fixture no longer holds an empty person");
+    // The layout told from the content: that path panicked on the empty person once fixed above.
+    let (text, poses) = lift_openpose(&dir, &[], "openpose-empty-person");
+    assert!(text.contains("layout BODY_25B (told from the content"), "{text}");
+    let frames = poses["frames"].as_array().unwrap();
+    let two = frames.iter().filter(|f| f["people"].as_array().unwrap().len() >= 2).count();
+    assert!(two >= 90, "{two} of {} frames with both participants\n{text}", frames.len());
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {

@@ -114,6 +114,12 @@ pub fn parse_openpose_file(bytes: &[u8], name: &str) -> Result<Vec<RawPerson>, F
             .get("pose_keypoints_2d")
             .and_then(Value::as_array)
             .ok_or_else(|| err(&name, &place, "pose_keypoints_2d must be a list of numbers"))?;
+        // OpenPose writes a person with no keypoints at all now and then (the Pose2Sim
+        // two-participant trial holds some): a detection of nothing, skipped like an all-zero one.
+        if kps.is_empty() {
+            out.push(RawPerson { points: vec![], id: None });
+            continue;
+        }
         if kps.len() % 3 != 0 || !(kps.len() == 75 || kps.len() == 54) {
             return Err(err(
                 &name,
@@ -199,7 +205,7 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
     for (&frame, path) in &files {
         raw.insert(frame, read_file(path)?);
     }
-    let counts: std::collections::BTreeSet<usize> = raw.values().flatten().map(|p| p.points.len()).collect();
+    let counts: std::collections::BTreeSet<usize> = raw.values().flatten().map(|p| p.points.len()).filter(|&n| n > 0).collect();
     if counts.len() > 1 {
         return Err(err(&dname, "pose_keypoints_2d", format!("files mix layouts ({counts:?} points)")));
     }
@@ -211,7 +217,7 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
         Some(l) => (l, false),
         None if points == 18 => (OpenPoseLayout::Coco18, true),
         None => {
-            let all: Vec<&RawPerson> = raw.values().flatten().collect();
+            let all: Vec<&RawPerson> = raw.values().flatten().filter(|p| !p.points.is_empty()).collect();
             // No person showing the points: OpenPose's default model.
             let body25 = looks_like_body25(&all).unwrap_or(true);
             (if body25 { OpenPoseLayout::Body25 } else { OpenPoseLayout::Body25B }, true)
@@ -227,6 +233,10 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
                 .unwrap_or_default()
                 .into_iter()
                 .filter_map(|p| {
+                    if p.points.is_empty() {
+                        skipped.all_zero += 1;
+                        return None;
+                    }
                     let keypoints: Vec<Keypoint2> = map
                         .iter()
                         .map(|&i| {
@@ -355,9 +365,13 @@ mod tests {
         let short = folder("short", &[("a_1.json", "{\"pose_keypoints_2d\": [1, 2, 3]}".into())]);
         let e = read_openpose_folder(&short, None).unwrap_err().to_string();
         assert!(e.contains("a_1.json: people[0]: pose_keypoints_2d has 3 numbers"), "{e}");
+        // A person with no keypoints is skipped, not an error (OpenPose writes them), and counted.
+        let none = folder("none", &[("a_1.json", format!("{{\"person_id\": [-1], \"pose_keypoints_2d\": []}}, {}", body25(3)))]);
+        let ok = read_openpose_folder(&none, None).unwrap();
+        assert_eq!((ok.detections.frames[0].detections.len(), ok.detections.skipped.all_zero), (1, 1));
         let nan = folder("neg", &[("a_1.json", body25(1).replace("0.9", "-0.9"))]);
         assert!(read_openpose_folder(&nan, None).unwrap_err().to_string().contains("score >= 0"));
-        for d in [empty, dup, short, nan] {
+        for d in [empty, dup, short, none, nan] {
             std::fs::remove_dir_all(d).ok();
         }
     }
