@@ -9,7 +9,7 @@ checkpoint's own weights (its step in the metadata) with the model config, so a 
 scored at an exact step (e.g. two runs at equal steps) by `potr3d export` and `potr3d eval`.
 Standard library only.
 """
-import json, struct, sys
+import json, os, struct, sys
 
 
 def main():
@@ -39,7 +39,6 @@ def main():
         g.write(hdr)
         for b in blobs:
             g.write(b)
-    import os
     os.replace(tmp, dst)   # atomic: a half-written file never takes the name
     print(f"wrote {dst} (step {meta.get('step')}, {len(blobs)} tensors)")
 

@@ -1,6 +1,7 @@
 //! Properties of the augmentation engine, checked on procedural walking motions (so the tests
 //! need no data from ../shared).
 
+use potr3d_augment::geometry::{norm, sub};
 use potr3d_augment::scene::{feasible_interval, flip_pose, is_valid};
 use potr3d_augment::{AugmentConfig, Generator, Sequence, Switches, Visibility, K};
 use potr3d_core::camera::{ImageSize, Intrinsics};
@@ -201,13 +202,7 @@ fn detector_style_hips_widen_the_2d_hips_and_nothing_else() {
 
 /// Bone lengths of a body15 pose, parent order.
 fn bones(p: &[[f32; 3]; K]) -> Vec<f32> {
-    potr3d_core::BODY15.parents.iter().enumerate().skip(1).map(|(j, &a)| norm3(sub3(p[j], p[a as usize]))).collect()
-}
-fn sub3(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn norm3(a: [f32; 3]) -> f32 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
+    potr3d_core::BODY15.parents.iter().enumerate().skip(1).map(|(j, &a)| norm(sub(p[j], p[a as usize]))).collect()
 }
 
 #[test]
@@ -230,9 +225,9 @@ fn a_mixed_limb_keeps_the_base_bones_and_bends_as_the_donor_does() {
         let b = (bones(&out), bones(&base));
         assert!(b.0.iter().zip(&b.1).all(|(x, y)| (x - y).abs() < 1e-5), "bone lengths {b:?}");
         let again = mix_limbs(&base, &moved, limbs);
-        assert!(out.iter().zip(&again).all(|(p, q)| norm3(sub3(*p, *q)) < 1e-4), "depends on where the donor stands");
+        assert!(out.iter().zip(&again).all(|(p, q)| norm(sub(*p, *q)) < 1e-4), "depends on where the donor stands");
         for (i, limb) in LIMBS.iter().enumerate() {
-            let changed = limb[1..].iter().map(|&j| norm3(sub3(out[j], base[j]))).fold(0.0, f32::max);
+            let changed = limb[1..].iter().map(|&j| norm(sub(out[j], base[j]))).fold(0.0, f32::max);
             if limbs[i] {
                 assert!(changed > 0.02, "limb {i} mixed but moved only {changed} m");
             } else {
@@ -247,7 +242,7 @@ fn a_mixed_limb_keeps_the_base_bones_and_bends_as_the_donor_does() {
     // Negative controls: no limbs, or the base as its own donor, change nothing.
     assert_eq!(mix_limbs(&base, &donor, [false; 4]), base);
     let own = mix_limbs(&base, &base, [true; 4]);
-    assert!(own.iter().zip(&base).all(|(p, q)| norm3(sub3(*p, *q)) < 1e-5));
+    assert!(own.iter().zip(&base).all(|(p, q)| norm(sub(*p, *q)) < 1e-5));
 }
 
 #[test]

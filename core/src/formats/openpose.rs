@@ -115,7 +115,7 @@ pub fn parse_openpose_file(bytes: &[u8], name: &str) -> Result<Vec<RawPerson>, F
             .and_then(Value::as_array)
             .ok_or_else(|| err(&name, &place, "pose_keypoints_2d must be a list of numbers"))?;
         // OpenPose writes a person with no keypoints at all now and then (the Pose2Sim
-        // two-participant trial holds some): a detection of nothing, skipped like an all-zero one.
+        // two-participant trial holds some): kept with no points, and the folder reader drops it.
         if kps.is_empty() {
             out.push(RawPerson { points: vec![], id: None });
             continue;
@@ -202,10 +202,16 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
         ));
     }
     let mut raw: BTreeMap<u64, Vec<RawPerson>> = BTreeMap::new();
+    let mut skipped = Skipped::default();
     for (&frame, path) in &files {
-        raw.insert(frame, read_file(path)?);
+        let mut persons = read_file(path)?;
+        // Persons written with no keypoints are detections of nothing: dropped here, once.
+        let before = persons.len();
+        persons.retain(|p| !p.points.is_empty());
+        skipped.all_zero += before - persons.len();
+        raw.insert(frame, persons);
     }
-    let counts: std::collections::BTreeSet<usize> = raw.values().flatten().map(|p| p.points.len()).filter(|&n| n > 0).collect();
+    let counts: std::collections::BTreeSet<usize> = raw.values().flatten().map(|p| p.points.len()).collect();
     if counts.len() > 1 {
         return Err(err(&dname, "pose_keypoints_2d", format!("files mix layouts ({counts:?} points)")));
     }
@@ -217,14 +223,13 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
         Some(l) => (l, false),
         None if points == 18 => (OpenPoseLayout::Coco18, true),
         None => {
-            let all: Vec<&RawPerson> = raw.values().flatten().filter(|p| !p.points.is_empty()).collect();
+            let all: Vec<&RawPerson> = raw.values().flatten().collect();
             // No person showing the points: OpenPose's default model.
             let body25 = looks_like_body25(&all).unwrap_or(true);
             (if body25 { OpenPoseLayout::Body25 } else { OpenPoseLayout::Body25B }, true)
         }
     };
     let map = layout.coco17();
-    let mut skipped = Skipped::default();
     let frames = (first..=last)
         .map(|frame| DetectionFrame {
             frame,
@@ -233,10 +238,6 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
                 .unwrap_or_default()
                 .into_iter()
                 .filter_map(|p| {
-                    if p.points.is_empty() {
-                        skipped.all_zero += 1;
-                        return None;
-                    }
                     let keypoints: Vec<Keypoint2> = map
                         .iter()
                         .map(|&i| {
