@@ -1,42 +1,61 @@
 #!/usr/bin/env python3
-"""Summary tables of the ablation study (docs/ablations.md) from the eval JSON files that
-scripts/ablations.sh writes to experiments/ablations/results/. Prints markdown."""
+"""Summary tables of an ablation study (docs/ablations.md) from the eval JSON files that
+scripts/ablations.sh writes to experiments/STUDY/results/. Prints markdown.
+
+    python3 scripts/ablation_summary.py [STUDY]     (ablations-ft by default; or ablations)
+"""
 import json
 import os
 import sys
 
-RESULTS = os.path.join(os.path.dirname(__file__), "..", "experiments", "ablations", "results")
 BLOCKS = [("full", "full model (SPST + IPST + SJTT)"), ("full-seed2", "full model, seed 2 (run-to-run spread)"), ("no-ipst", "without IPST"), ("no-sjtt", "without SJTT")]
-AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + PR + GPT"), ("full", "PT + PR + GPT + GPR (all four)"), ("full-seed2", "all four, seed 2")]
-COLUMNS = [("mpjpe_abs_mm", "MPJPE abs"), ("mpjpe_rel_mm", "MPJPE rel"), ("mpjve_abs_mm", "MPJVE abs"), ("mpjve_rel_mm", "MPJVE rel"), ("pck_abs", "PCK_abs %"), ("pck_rel", "PCK_rel %")]
+AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + PR + GPT"), ("aug-pt-pr-gpt-seed2", "PT + PR + GPT, seed 2"), ("full", "PT + PR + GPT + GPR (all four)"), ("full-seed2", "all four, seed 2")]
+# The first study's eval files predate some columns; those print as "-".
+COLUMNS = [("mpjpe_abs_mm", "MPJPE abs"), ("mpjpe_rel_mm", "MPJPE rel"), ("pa_mpjpe_mm", "PA-MPJPE"), ("mpjve_abs_mm", "MPJVE abs"), ("mpjve_rel_mm", "MPJVE rel"),
+           ("pck_abs", "PCK_abs %"), ("pck_rel", "PCK_rel %"), ("shoulder_ratio", "shoulder ratio"), ("hip_ratio", "hip ratio"), ("root_depth_bias_pct", "depth bias %")]
+PROTOCOLS = {"ablations": ["unseen-views", "holdout"], "ablations-ft": ["val", "unseen-views", "holdout"]}
 
 
-def load(variant, protocol):
-    path = os.path.join(RESULTS, f"{variant}.{protocol}.json")
+def load(results, variant, protocol):
+    path = os.path.join(results, f"{variant}.{protocol}.json")
     if not os.path.exists(path):
         return None
     with open(path) as f:
         return json.load(f)
 
 
-def table(rows, protocol, subset):
-    out = [f"| variant | " + " | ".join(c[1] for c in COLUMNS) + " |", "|---|" + "---|" * len(COLUMNS)]
+def cell(m, key):
+    if key not in m:
+        return "-"
+    return f"{m[key]:.2f}" if key.endswith("ratio") else f"{m[key]:.1f}"
+
+
+def table(results, rows, protocol, subset):
+    out = ["| variant | " + " | ".join(c[1] for c in COLUMNS) + " |", "|---|" + "---|" * len(COLUMNS)]
     for variant, label in rows:
-        d = load(variant, protocol)
+        d = load(results, variant, protocol)
         if d is None:
             out.append(f"| {label} | " + " | ".join("not run" for _ in COLUMNS) + " |")
             continue
-        m = d[subset]
-        out.append(f"| {label} | " + " | ".join(f"{m[k]:.1f}" for k, _ in COLUMNS) + " |")
+        out.append(f"| {label} | " + " | ".join(cell(d[subset], k) for k, _ in COLUMNS) + " |")
+    # The baselines are the same clips for every variant; the full model's file carries them.
+    d = load(results, "full", protocol)
+    for name, label in [("flat", "baseline: flat skeleton"), ("linear", "baseline: linear lifter")]:
+        if subset == "all" and d is not None and name in d.get("baselines", {}):
+            out.append(f"| {label} | " + " | ".join(cell(d["baselines"][name], k) for k, _ in COLUMNS) + " |")
     return "\n".join(out)
 
 
 def main():
+    study = sys.argv[1] if len(sys.argv) > 1 else "ablations-ft"
+    if study not in PROTOCOLS:
+        sys.exit(f"error: unknown study {study!r} (one of {', '.join(PROTOCOLS)})")
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "experiments", study, "results")
     for title, rows in [("Blocks", BLOCKS), ("Augmentations", AUGMENTS)]:
-        for protocol in ["unseen-views", "holdout"]:
+        for protocol in PROTOCOLS[study]:
             for subset in ["all", "occluded"]:
-                print(f"### {title}: {protocol}, {subset} joints (mm unless %)\n")
-                print(table(rows, protocol, subset))
+                print(f"### {title}: {protocol}, {subset} joints (mm unless % or ratio)\n")
+                print(table(results, rows, protocol, subset))
                 print()
 
 

@@ -1,26 +1,47 @@
 #!/usr/bin/env bash
-# The ablation study of docs/ablations.md: every variant in experiments/ablations/ trains with
-# the same budget (the step count in its config), then its best checkpoint is evaluated on the
-# unseen-views protocol and the two-person holdout. Runs go to runs/ablations/<variant>/, eval
-# tables to experiments/ablations/results/<variant>.<protocol>.{md,json}.
-# Usage: scripts/ablations.sh [VARIANT ...]   (all variants when none is given)
+# The ablation studies of docs/ablations.md. Every variant of a study trains with the same
+# budget (the step count in its config), then its best checkpoint is evaluated on the val
+# protocol (held-out motions, training cameras), the unseen-views protocol and the two-person
+# holdout.
+#   STUDY=ablations     (default) from scratch, D 32, L 2: the first study, of the collapsed era.
+#   STUDY=ablations-ft  fine-tunes of the shipped h10 (runs/h10-limb-mix/best.safetensors), one
+#                       change each; the weights without IPST or SJTT are made by
+#                       scripts/drop_block.py.
+# Configs: experiments/$STUDY/<variant>.train.json; runs: runs/$STUDY/<variant>/; eval tables:
+# experiments/$STUDY/results/<variant>.<protocol>.{md,json}.
+# Usage: [STUDY=...] scripts/ablations.sh [VARIANT ...]   (every variant of the study when none)
 # Needs ../shared/data (or DATA=...). A run that already finished is resumed, i.e. skipped.
+# POTR3D_BIN=... uses that binary instead of building (a copy, so that a rebuild while the
+# study runs does not change the binary between variants).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-../shared/data}
-cargo build --release --locked --quiet
-BIN=${CARGO_TARGET_DIR:-target}/release/potr3d
-mkdir -p experiments/ablations/results runs/ablations
+STUDY=${STUDY:-ablations}
+if [ -z "${POTR3D_BIN:-}" ]; then
+  cargo build --release --locked --quiet
+  POTR3D_BIN=${CARGO_TARGET_DIR:-target}/release/potr3d
+fi
+BIN=$POTR3D_BIN
+mkdir -p "experiments/$STUDY/results" "runs/$STUDY"
 variants=("$@")
 if [ ${#variants[@]} -eq 0 ]; then
-  variants=(full no-ipst no-sjtt aug-pt aug-pt-pr aug-pt-pr-gpt)
+  for c in "experiments/$STUDY"/*.train.json; do
+    variants+=("$(basename "$c" .train.json)")
+  done
+fi
+if [ "$STUDY" = ablations-ft ]; then
+  for block in ipst sjtt; do
+    w=runs/ablations-ft/h10-no-$block.safetensors
+    [ -f "$w" ] || python3 scripts/drop_block.py runs/h10-limb-mix/best.safetensors "$block" "$w"
+  done
 fi
 for v in "${variants[@]}"; do
-  run=runs/ablations/$v
+  run=runs/$STUDY/$v
   resume=()
   [ -f "$run/last.ckpt.safetensors" ] && resume=(--resume)
-  "$BIN" train --config "experiments/ablations/$v.train.json" --data "$DATA/train" --out "$run" "${resume[@]}"
-  res=experiments/ablations/results/$v
-  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/train" --protocol unseen-views --out "$res.unseen-views.json" > "$res.unseen-views.md"
-  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/holdout/cmu-pairs" --protocol holdout --out "$res.holdout.json" > "$res.holdout.md"
+  "$BIN" train --config "experiments/$STUDY/$v.train.json" --data "$DATA/train" --out "$run" "${resume[@]}"
+  res=experiments/$STUDY/results/$v
+  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/train" --protocol val --threads 1 --out "$res.val.json" > "$res.val.md"
+  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/train" --protocol unseen-views --threads 1 --out "$res.unseen-views.json" > "$res.unseen-views.md"
+  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/holdout/cmu-pairs" --protocol holdout --threads 1 --out "$res.holdout.json" > "$res.holdout.md"
 done

@@ -92,6 +92,10 @@ enum Command {
         /// split); defaults to --data, or to ../../train beside a holdout folder.
         #[arg(long)]
         train_data: Option<PathBuf>,
+        /// Lift each person alone, the others cut out of the input (what attention across
+        /// persons contributes, on the same clips).
+        #[arg(long)]
+        alone: bool,
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -274,8 +278,8 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
-        Command::Eval { model, data, train_data, protocol, clips, views, seed, out, engine } => {
-            eval(model, data, train_data, protocol.into(), clips, seed, views, out, engine)
+        Command::Eval { model, data, train_data, protocol, clips, views, seed, alone, out, engine } => {
+            eval(model, data, train_data, protocol.into(), potr3d_eval::EvalOptions { clips, seed, views, alone }, out, engine)
         }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
@@ -367,7 +371,7 @@ fn lift(a: LiftArgs) -> Result<()> {
             println!("{n}");
         }
         println!(
-            "{title}: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} all-zero",
+            "{title}: {detections} person detections{}, {tracks} tracks{}; skipped {skipped_categories} of other categories and {skipped_empty} empty (all-zero or without keypoints)",
             if *tracked { " without ids" } else { " with track ids" },
             if *tracked { " found by the tracker" } else { "" }
         );
@@ -582,13 +586,11 @@ fn eval(
     data: PathBuf,
     train_data: Option<PathBuf>,
     protocol: potr3d_eval::Protocol,
-    clips: usize,
-    seed: u64,
-    views: usize,
+    opts: potr3d_eval::EvalOptions,
     out: Option<PathBuf>,
     engine: engines::EngineFlags,
 ) -> Result<()> {
-    if clips == 0 || views == 0 {
+    if opts.clips == 0 || opts.views == 0 {
         bail!("--clips and --views must be positive");
     }
     let train_dir = match train_data {
@@ -601,7 +603,7 @@ fn eval(
     } else {
         potr3d_eval::EvalModel::Runtime(engine.open(&model)?)
     };
-    let r = potr3d_eval::evaluate(&model, &data, &train_dir, protocol, clips, seed, views)?;
+    let r = potr3d_eval::evaluate(&model, &data, &train_dir, protocol, &opts)?;
     print!("{}", potr3d_eval::markdown(&r));
     if let Some(p) = out {
         write_atomic(&p, &serde_json::to_vec_pretty(&r)?).with_context(|| format!("{}: cannot write", p.display()))?;

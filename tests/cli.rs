@@ -181,7 +181,7 @@ fn coco_results_without_ids_are_tracked_and_lifted() {
         "--render",
         p(&dir.join("poses.gif")),
     ]));
-    assert!(text.contains("skipped 1 of other categories and 1 all-zero"), "{text}");
+    assert!(text.contains("skipped 1 of other categories and 1 empty (all-zero or without keypoints)"), "{text}");
     let poses = Poses3dFile::read(&out).unwrap();
     assert_eq!(poses.frames.len(), 90); // frames 30..33 are present, with nobody in them
     for f in &poses.frames {

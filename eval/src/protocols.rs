@@ -150,6 +150,21 @@ fn holdout_clips(cfg: &AugmentConfig, dir: &Path, views: usize, seed: u64) -> Re
     Ok(clips)
 }
 
+/// Person `n` of clip `c` as a clip of one person: what the model sees when the others are
+/// cut out (their occlusion of this person stays in its 2D).
+fn person_batch(c: &Clip, n: usize) -> InputBatch {
+    let mut keypoints = Vec::with_capacity(c.t * K * 2);
+    let mut confidence = Vec::with_capacity(c.t * K);
+    for t in 0..c.t {
+        for k in 0..K {
+            let i = c.index_of(t, n, k);
+            keypoints.extend_from_slice(&c.keypoints[i * 2..i * 2 + 2]);
+            confidence.push(c.confidence[i]);
+        }
+    }
+    InputBatch { n: 1, keypoints, confidence, ..clip_batch(c) }
+}
+
 fn clip_batch(c: &Clip) -> InputBatch {
     InputBatch {
         b: 1,
@@ -167,6 +182,8 @@ fn clip_batch(c: &Clip) -> InputBatch {
 pub struct EvalReport {
     pub protocol: String,
     pub model: String,
+    /// Each person lifted alone (`EvalOptions::alone`).
+    pub alone: bool,
     pub clips: usize,
     pub all: Metrics,
     pub occluded: Metrics,
@@ -233,15 +250,21 @@ fn fit_baselines(
     Ok((mean, linear, samples.len()))
 }
 
-pub fn evaluate(
-    model: &EvalModel,
-    data_dir: &Path,
-    train_dir: &Path,
-    protocol: Protocol,
-    clips_n: usize,
-    seed: u64,
-    views: usize,
-) -> Result<EvalReport> {
+/// How many clips, from which draw, and how the model sees them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalOptions {
+    /// Clips (val and unseen-views).
+    pub clips: usize,
+    pub seed: u64,
+    /// Camera views per window (holdout).
+    pub views: usize,
+    /// Lift each person alone, the others cut out of the input: what attention across persons
+    /// (IPST) contributes, measured on the same clips. The baselines do not change.
+    pub alone: bool,
+}
+
+pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: Protocol, opts: &EvalOptions) -> Result<EvalReport> {
+    let EvalOptions { clips: clips_n, seed, views, alone } = *opts;
     let (t_max, n_max, threshold) = model.limits();
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
@@ -259,10 +282,14 @@ pub fn evaluate(
     let (mut flat_s, mut mean_s, mut lin_s) = (MetricSums::default(), MetricSums::default(), MetricSums::default());
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
-        let pred = model.run(&clip_batch(c)).map_err(|e| EvalError::context(format!("clip {}", c.index), e))?;
+        let run = |b: &InputBatch| model.run(b).map_err(|e| EvalError::context(format!("clip {}", c.index), e));
+        // Predictions as [T, N, K, 3] (together) or one [T, 1, K, 3] per person (alone).
+        let preds =
+            if alone { (0..c.persons).map(|n| run(&person_batch(c, n))).collect::<Result<Vec<_>>>()? } else { vec![run(&clip_batch(c))?] };
         for n in 0..c.persons {
+            let (pred, slots, slot) = if alone { (&preds[n], 1, 0) } else { (&preds[0], c.n, n) };
             let at = |t: usize, k: usize| {
-                let i = ((t * c.n + n) * K + k) * 3;
+                let i = ((t * slots + slot) * K + k) * 3;
                 [pred[i], pred[i + 1], pred[i + 2]]
             };
             let p: Vec<Vec<[f32; 3]>> = (0..c.t).map(|t| (0..K).map(|k| at(t, k)).collect()).collect();
@@ -294,6 +321,7 @@ pub fn evaluate(
     Ok(EvalReport {
         protocol: protocol.name().into(),
         model: model.label(),
+        alone,
         clips: clips.len(),
         all: all.summary(),
         occluded: occ.summary(),
@@ -320,10 +348,11 @@ pub fn markdown(r: &EvalReport) -> String {
     };
     let b = &r.baselines;
     format!(
-        "protocol {} ({} clips), model {}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
+        "protocol {} ({} clips), model {}{}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
         r.protocol,
         r.clips,
         r.model,
+        if r.alone { ", each person lifted alone" } else { "" },
         row("model, all joints", &r.all),
         row("model, occluded joints", &r.occluded),
         row("baseline: flat skeleton", &b.flat),
@@ -359,5 +388,58 @@ pub fn default_train_dir(data: &Path, protocol: Protocol) -> Result<PathBuf> {
             "{}: the holdout protocol fits its baselines on training clips: pass --train-data",
             data.display()
         ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use potr3d_augment::Sequence;
+    use potr3d_core::synthetic::walker_pose;
+    use potr3d_model::{Config, Lifter};
+
+    /// Three procedural walkers in one clip of the data engine.
+    fn three_walkers() -> Clip {
+        let motions: Vec<Sequence> = (0..3)
+            .map(|i| Sequence {
+                name: format!("walk{i}"),
+                frames: (0..60)
+                    .map(|f| walker_pose(f as f32 / 30.0, [0.0, -0.95, 0.0], 1.0, i as f32).map(|q| [q[0], -q[1], -q[2]]))
+                    .collect(),
+            })
+            .collect();
+        let aug = AugmentConfig { frames: 9, persons_min: 3, persons_max: 3, ..AugmentConfig::default() };
+        Generator::new(aug, motions, 5).unwrap().clips(0, 1, 1).unwrap().remove(0)
+    }
+
+    /// Person n's rows of a [T, N, K, 3] output.
+    fn rows(out: &[f32], c: &Clip, n: usize) -> Vec<f32> {
+        (0..c.t).flat_map(|t| out[(t * c.n + n) * K * 3..(t * c.n + n + 1) * K * 3].to_vec()).collect()
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    /// Without IPST nothing mixes persons, so each person lifted alone must come out as it does
+    /// in the whole clip: `person_batch` cuts out the right person. Negative control: with
+    /// IPST the persons see each other and the two differ.
+    #[test]
+    fn a_person_alone_is_lifted_as_in_the_clip_when_nothing_mixes_persons() {
+        let c = three_walkers();
+        let dev = candle_core::Device::Cpu;
+        for ipst in [false, true] {
+            let cfg = Config { name: "tiny".into(), dim: 16, heads: 2, layers: 2, t_max: 9, n_max: 3, ipst, ..Config::default() };
+            let lifter = Lifter::random(&cfg, 7, &dev).unwrap();
+            let together = lifter.infer(&clip_batch(&c), &dev).unwrap().0;
+            let worst = (0..c.persons)
+                .map(|n| max_diff(&lifter.infer(&person_batch(&c, n), &dev).unwrap().0, &rows(&together, &c, n)))
+                .fold(0.0, f32::max);
+            if ipst {
+                assert!(worst > 1e-3, "with IPST, alone and together agree to {worst}");
+            } else {
+                assert!(worst < 1e-5, "without IPST, alone and together differ by {worst}");
+            }
+        }
     }
 }

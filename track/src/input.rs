@@ -122,7 +122,7 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Opt
         tracked: tracked.by_tracker,
         tracks: tracked.track_count(),
         skipped_categories: detections.skipped.other_categories,
-        skipped_empty: detections.skipped.all_zero,
+        skipped_empty: detections.skipped.empty,
         clamped_scores: detections.skipped.clamped_scores,
         layout_note,
     };

@@ -185,7 +185,7 @@ pub(crate) fn detections_from_bytes(bytes: &[u8], name: &str, dialect: &Dialect)
             *k = Keypoint2 { x, y, score: s };
         }
         if keypoints.iter().all(|k| k.x == 0.0 && k.y == 0.0 && k.score == 0.0) {
-            skipped.all_zero += 1;
+            skipped.empty += 1;
             continue;
         }
         let score = match v.get("score") {
@@ -326,7 +326,7 @@ mod tests {
         let (frames, skipped) = read_coco(&p).unwrap();
         let detections: usize = frames.iter().map(|f| f.detections.len()).sum();
         let images = frames.iter().filter(|f| !f.detections.is_empty()).count();
-        assert_eq!((detections + skipped.all_zero, images), (125, 47), "{skipped:?}");
+        assert_eq!((detections + skipped.empty, images), (125, 47), "{skipped:?}");
         assert!(skipped.clamped_scores > 0);
     }
 
@@ -337,7 +337,7 @@ mod tests {
         assert_eq!(frames.iter().map(|f| f.frame).collect::<Vec<_>>(), vec![3, 4, 5]);
         assert_eq!(frames[0].detections.len(), 1);
         assert!(frames[1].detections.is_empty()); // frame 4 had only a non-person and a placeholder
-        assert_eq!(skipped, CocoSkipped { other_categories: 1, all_zero: 1, clamped_scores: 0 });
+        assert_eq!(skipped, CocoSkipped { other_categories: 1, empty: 1, clamped_scores: 0 });
         assert_eq!(frames[2].detections[0].keypoints[2].x, 12.0);
     }
 

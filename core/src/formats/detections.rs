@@ -41,8 +41,9 @@ pub struct PersonDetection {
 pub struct Skipped {
     /// Detections of something other than a person.
     pub other_categories: usize,
-    /// Placeholders whose keypoints are all zero (x, y and score).
-    pub all_zero: usize,
+    /// Empty detections: placeholders whose keypoints are all zero (x, y and score), and OpenPose
+    /// persons with no keypoints at all.
+    pub empty: usize,
     /// Keypoint scores above 1 (AlphaPose writes up to about 1.1) read as 1; not skipped, counted
     /// for the warning.
     pub clamped_scores: usize,

@@ -208,7 +208,7 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
         // Persons written with no keypoints are detections of nothing: dropped here, once.
         let before = persons.len();
         persons.retain(|p| !p.points.is_empty());
-        skipped.all_zero += before - persons.len();
+        skipped.empty += before - persons.len();
         raw.insert(frame, persons);
     }
     let counts: std::collections::BTreeSet<usize> = raw.values().flatten().map(|p| p.points.len()).collect();
@@ -249,7 +249,7 @@ pub fn read_openpose_folder(dir: &Path, layout: Option<OpenPoseLayout>) -> Resul
                         })
                         .collect();
                     if keypoints.iter().all(|k| k.x == 0.0 && k.y == 0.0 && k.score == 0.0) {
-                        skipped.all_zero += 1;
+                        skipped.empty += 1;
                         return None;
                     }
                     let score = person_score(&keypoints);
@@ -369,7 +369,7 @@ mod tests {
         // A person with no keypoints is skipped, not an error (OpenPose writes them), and counted.
         let none = folder("none", &[("a_1.json", format!("{{\"person_id\": [-1], \"pose_keypoints_2d\": []}}, {}", body25(3)))]);
         let ok = read_openpose_folder(&none, None).unwrap();
-        assert_eq!((ok.detections.frames[0].detections.len(), ok.detections.skipped.all_zero), (1, 1));
+        assert_eq!((ok.detections.frames[0].detections.len(), ok.detections.skipped.empty), (1, 1));
         let nan = folder("neg", &[("a_1.json", body25(1).replace("0.9", "-0.9"))]);
         assert!(read_openpose_folder(&nan, None).unwrap_err().to_string().contains("score >= 0"));
         for d in [empty, dup, short, none, nan] {
