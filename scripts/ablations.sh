@@ -3,10 +3,11 @@
 # budget (the step count in its config), then its best checkpoint is evaluated on the val
 # protocol (held-out motions, training cameras), the unseen-views protocol and the two-person
 # holdout.
-#   STUDY=ablations     (default) from scratch, D 32, L 2: the first study, of the collapsed era.
-#   STUDY=ablations-ft  fine-tunes of the shipped h10 (runs/h10-limb-mix/best.safetensors), one
-#                       change each; the weights without IPST or SJTT are made by
+#   STUDY=ablations-ft  (default) fine-tunes of the shipped h10 (runs/h10-limb-mix/best.safetensors),
+#                       one change each; the weights without IPST or SJTT are made by
 #                       scripts/drop_block.py.
+#   STUDY=ablations     from scratch, D 32, L 2: the first study, of the collapsed models (its
+#                       configs predate person_norm's default, so a rerun trains another model).
 # Configs: experiments/$STUDY/<variant>.train.json; runs: runs/$STUDY/<variant>/; eval tables:
 # experiments/$STUDY/results/<variant>.<protocol>.{md,json}.
 # Usage: [STUDY=...] scripts/ablations.sh [VARIANT ...]   (every variant of the study when none)
@@ -16,7 +17,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA=${DATA:-../shared/data}
-STUDY=${STUDY:-ablations}
+STUDY=${STUDY:-ablations-ft}
 if [ -z "${POTR3D_BIN:-}" ]; then
   cargo build --release --locked --quiet
   POTR3D_BIN=${CARGO_TARGET_DIR:-target}/release/potr3d
