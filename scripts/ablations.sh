@@ -42,7 +42,5 @@ for v in "${variants[@]}"; do
   [ -f "$run/last.ckpt.safetensors" ] && resume=(--resume)
   "$BIN" train --config "experiments/$STUDY/$v.train.json" --data "$DATA/train" --out "$run" "${resume[@]}"
   res=experiments/$STUDY/results/$v
-  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/train" --protocol val --threads 1 --out "$res.val.json" > "$res.val.md"
-  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/train" --protocol unseen-views --threads 1 --out "$res.unseen-views.json" > "$res.unseen-views.md"
-  "$BIN" eval --model "$run/best.safetensors" --data "$DATA/holdout/cmu-pairs" --protocol holdout --threads 1 --out "$res.holdout.json" > "$res.holdout.md"
+  POTR3D_BIN=$BIN scripts/eval_protocols.sh "$run/best.safetensors" "$res." "$DATA"
 done

@@ -12,10 +12,7 @@ BIN=${POTR3D_BIN:-${CARGO_TARGET_DIR:-target}/release/potr3d}
 PY=${POTR3D_PYTHON:-.venv/bin/python}
 mkdir -p "$O"
 "$BIN" export --weights "$W" --out "$O/model.onnx" > "$O/export.log"
-for p in val unseen-views; do
-  "$BIN" eval --model "$O/model.onnx" --data "$DATA/train" --protocol $p --threads 1 --out "$O/$p.json" > "$O/$p.md"
-done
-"$BIN" eval --model "$O/model.onnx" --data "$DATA/holdout/cmu-pairs" --protocol holdout --threads 1 --out "$O/holdout.json" > "$O/holdout.md"
+POTR3D_BIN=$BIN scripts/eval_protocols.sh "$O/model.onnx" "$O/" "$DATA"
 "$PY" scripts/multiview_check.py "$BIN" "$O/model.onnx" --out "$O/real-balancing" > "$O/real-balancing.log" 2>&1
 for k in 0 1; do
   "$PY" scripts/multiview_check.py "$BIN" "$O/model.onnx" --data tests/data/pose2sim-participants --participant $k \

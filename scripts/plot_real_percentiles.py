@@ -10,11 +10,12 @@ person (e.g. `ids.cam04_json.poses3d.json` from `scripts/multiview_check.py --ou
 numpy and matplotlib (not in .venv: `python3 -m venv /tmp/mpl && /tmp/mpl/bin/pip install
 matplotlib numpy`).
 """
-import argparse, glob, json, os, sys
+import argparse, json, os, sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import multiview_check as mv  # noqa: E402  (the reference is built exactly as the check builds it)
+import multiview_check as mv  # noqa: E402
+import pose_coverage  # noqa: E402  (the reference, built as the check builds it)
 
 # Bones of the 13 compared joints (mv.CMP order), with the shoulder and hip lines.
 BONES = [(0, 1), (1, 2), (2, 3), (0, 4), (4, 5), (5, 6), (7, 8), (8, 9), (10, 11), (11, 12), (7, 10), (1, 4)]
@@ -30,16 +31,10 @@ def main():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    cams = mv.read_qca(os.path.join(a.data, "Calib.qca.txt"), "pose2sim")
-    dets = [mv.read_openpose(d)[0] for d in sorted(glob.glob(os.path.join(a.data, "cam*_json")))]
-    frames = sorted(set().union(*[d.keys() for d in dets]))
-    views = set(range(len(cams))) - set(mv.inconsistent_cams(mv.epipolar_matrix(cams, dets, mv.associate(cams, dets, frames, set(range(len(cams)))))))
-    ref, _ = mv.triangulate(cams, dets, mv.associate(cams, dets, frames, views), views)
     pred = {fr["frame"]: [np.array(p["joints"]) for p in fr["people"]] for fr in json.load(open(a.poses3d))["frames"]}
     scored = []
-    for f, X in sorted(ref.items()):
-        T = mv.ref13(X)
-        if np.isfinite(T).all() and pred.get(f):
+    for f, T in pose_coverage.reference_frames(a.data).items():
+        if pred.get(f):
             A = mv.procrustes(pred[f][0][mv.CMP], T)
             scored.append((np.linalg.norm(A - T, axis=1).mean() * 1000, f, A, T))
     if not scored:

@@ -43,15 +43,20 @@ def nearest(queries, D, chunk=4000):
     return np.array([min(pa_to_each(q, D[i:i + chunk]).min() for i in range(0, len(D), chunk)) for q in queries])
 
 
-def reference_poses(data):
+def reference_frames(data):
+    """{frame: (13, 3)} the multi-view reference of a single-person trial, in the compared
+    joints, frames with every joint triangulated."""
     cams = mv.read_qca(os.path.join(data, "Calib.qca.txt"), "pose2sim")
     dets = [mv.read_openpose(d)[0] for d in sorted(glob.glob(os.path.join(data, "cam*_json")))]
     frames = sorted(set().union(*[d.keys() for d in dets]))
     chosen_all = mv.associate(cams, dets, frames, set(range(len(cams))))
     views = set(range(len(cams))) - set(mv.inconsistent_cams(mv.epipolar_matrix(cams, dets, chosen_all)))
     ref, _ = mv.triangulate(cams, dets, mv.associate(cams, dets, frames, views), views)
-    R = np.array([mv.ref13(X) for _, X in sorted(ref.items())])
-    return R[np.isfinite(R).all((1, 2))]
+    return {f: T for f, T in ((f, mv.ref13(X)) for f, X in sorted(ref.items())) if np.isfinite(T).all()}
+
+
+def reference_poses(data):
+    return np.array(list(reference_frames(data).values()))
 
 
 # The 13 compared joints as a tree from the pelvis, through a virtual mid-shoulder ("ms").

@@ -13,6 +13,5 @@ cp "$RUN/best.safetensors" models/potr3d.safetensors
 cp "$RUN/loss.png" models/potr3d.loss.png
 "$BIN" export --weights models/potr3d.safetensors --out models/potr3d.onnx
 python3 -c 'import json,sys; print(json.dumps(json.load(open(sys.argv[1]))["model"], indent=2))' "$RUN/train.json" > models/potr3d.config.json
-"$BIN" eval --model models/potr3d.onnx --data "$DATA/train" --protocol val --out models/eval/val.json | tee models/eval/val.md
-"$BIN" eval --model models/potr3d.onnx --data "$DATA/train" --protocol unseen-views --out models/eval/unseen-views.json | tee models/eval/unseen-views.md
-"$BIN" eval --model models/potr3d.onnx --data "$DATA/holdout/cmu-pairs" --protocol holdout --out models/eval/holdout.json | tee models/eval/holdout.md
+POTR3D_BIN=$BIN scripts/eval_protocols.sh models/potr3d.onnx models/eval/ "$DATA"
+cat models/eval/val.md models/eval/unseen-views.md models/eval/holdout.md
