@@ -53,7 +53,7 @@ among the detections the ones before it left, and linked from frame to frame by 
 triangulated mid-hip.
 Prints markdown tables; writes DIR/multiview_check.json and DIR/multiview_check.md (numpy only).
 """
-import argparse, glob, itertools, json, os, re, subprocess, sys
+import argparse, glob, itertools, json, os, re, shutil, subprocess, sys
 import xml.etree.ElementTree as ET
 import numpy as np
 
@@ -366,6 +366,67 @@ def ref13(X):
     return out
 
 
+# The 13 compared joints as a tree from the pelvis, through a virtual mid-shoulder ("ms").
+TREE = [("pelvis", "r_hip"), ("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("pelvis", "l_hip"), ("l_hip", "l_knee"),
+        ("l_knee", "l_ankle"), ("pelvis", "ms"), ("ms", "l_shoulder"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"),
+        ("ms", "r_shoulder"), ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
+IDX = {n: k for k, n in enumerate(CMP_NAMES)}
+
+
+def joint(X, name):
+    if name == "ms":
+        return (X[..., IDX["l_shoulder"], :] + X[..., IDX["r_shoulder"], :]) / 2
+    return X[..., IDX[name], :]
+
+
+def retarget(X, lengths):
+    """Pose X (13, 3) with every bone of TREE set to `lengths`, its directions kept."""
+    pos = {"pelvis": X[IDX["pelvis"]]}
+    for a, b in TREE:
+        d = joint(X, b) - joint(X, a)
+        pos[b] = pos[a] + d / np.linalg.norm(d) * lengths[(a, b)]
+    return np.array([pos[n] for n in CMP_NAMES])
+
+
+def bone_lengths(X):
+    """Each bone of TREE's length in pose(s) X (..., 13, 3): the median over poses."""
+    return {e: np.median(np.linalg.norm(joint(X, e[1]) - joint(X, e[0]), axis=-1)) for e in TREE}
+
+
+
+# potr3d moves COCO-17 hips and shoulders to the rigs' joints as it reads them
+# (core/src/skeleton.rs, DETECTOR_TO_RIG): hips about the mid-hip times HIP_SCALE, shoulders
+# towards the mid-hip by SHOULDER_DROP of the mid-shoulder to mid-hip line.
+HIP_SCALE, SHOULDER_DROP = 0.586, 0.10
+
+
+def undo_detector_map(uv):
+    """COCO-17 points (17, 2) px that potr3d's reader maps back to `uv`: for an input already on
+    the rigs' joints (the inverse of DETECTOR_TO_RIG)."""
+    out = uv.copy()
+    mh = 0.5 * (uv[C_LHIP] + uv[C_RHIP])
+    for c in (C_LHIP, C_RHIP):
+        out[c] = mh + (uv[c] - mh) / HIP_SCALE
+    ms_mapped = 0.5 * (uv[C_LSH] + uv[C_RSH])
+    ms = (ms_mapped - SHOULDER_DROP * mh) / (1 - SHOULDER_DROP)
+    for c in (C_LSH, C_RSH):
+        out[c] = uv[c] - SHOULDER_DROP * (mh - ms)
+    return out
+
+
+def rig_coco(X, lengths):
+    """A reference's COCO-17 points X (world) with its 13 compared joints redrawn on `lengths`
+    (retarget), the face points moved with the mid-shoulder, and the 13 joints as scored (the
+    pelvis the redrawn hips' midpoint, as the lifter's root)."""
+    T = retarget(ref13(X), lengths)
+    T[0] = 0.5 * (T[IDX["r_hip"]] + T[IDX["l_hip"]])
+    out = X[:17].copy()
+    for k, c in enumerate(COCO_OF_CMP[1:], 1):
+        out[c] = T[k]
+    out[:5] += joint(T, "ms") - joint(ref13(X), "ms")
+    return out, T
+
+
 def procrustes(P, T):
     """P aligned to T by the least-squares similarity (rotation, scale, translation; no reflection)."""
     mp, mt = P.mean(0), T.mean(0)
@@ -459,7 +520,10 @@ def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=No
     `replace` ({frame: (17, 2) raw px}, needs `keep`), the kept person's COCO-17 points replaced
     by the finite rows, at score 1; with `zoom`, every point scaled by it about the principal
     point (the same camera with its focal length times `zoom`)."""
-    os.makedirs(dst, exist_ok=True)
+    # A fresh folder: files left by an earlier run (another participant or trial, written to
+    # the same --out) would be lifted with this one's.
+    shutil.rmtree(dst, ignore_errors=True)
+    os.makedirs(dst)
     for f, path in files.items():
         if keep is not None and f not in keep:
             continue
@@ -697,8 +761,14 @@ def main():
     # engine's range holds (the camera's focal is 1.54 x the width, beyond its 0.6 to 1.3).
     # "ref2d" feeds the reference's own projection (the triangulated COCO-17 points, detections
     # where a point was not triangulated): what is left of the gap without the detector's noise.
+    # "rig2d" redraws the reference on the bone lengths the model draws (its medians on the "ids"
+    # variant of that camera), feeds that pose's exact projection and scores against it: what is
+    # left without the detector's noise and without its joint definitions (hips 1.7 x apart, a
+    # longer torso), i.e. the pose alone. Its 2D is written so that potr3d's reader, which maps
+    # detector joints to the rigs', reads the redrawn pose's exact projection.
     variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps"),
                 ("participant ids, the reference's exact 2D", "ref2d"),
+                ("participant ids, the reference redrawn on the model's skeleton, its exact 2D", "rig2d"),
                 (f"participant ids, zoomed out to a focal length of {ZOOM_FOCAL_OVER_W} x width", "ids_zoom")]
     pooled = {v: {} for _, v in variants}
     tables = {v: [] for _, v in variants}
@@ -720,6 +790,9 @@ def main():
                 fr = [f for f in complete if f % 2 == 0] if v == "ids_30fps" else complete
                 renumber = {f: f // 2 for f in fr} if v == "ids_30fps" else None
                 replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
+                if v == "rig2d":
+                    rig = {f: rig_coco(ref[f], model_lengths) for f in fr}
+                    replace = {f: undo_detector_map(project(rig[f][0], cam)) for f in fr}
                 zoom = ZOOM_FOCAL_OVER_W * cam["size"][0] / cam["K"][0, 0] if v == "ids_zoom" else 1.0
                 folder = os.path.join(a.out, "inputs", v, names[c])
                 write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace, zoom)
@@ -730,9 +803,15 @@ def main():
                 pred = {back[n]: p for n, p in pred.items() if n in back}   # frames the lifter reports for gaps are left out
                 trk = {back[n]: t for n, t in trk.items() if n in back}
             results["commands"].append(" ".join(cmd))
-            rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, fr, not undistort)
+            if v == "rig2d":
+                rig_world = {f: rig[f][0] for f in fr}
+                rig_cam = {f: rig[f][1] @ cam["R"].T + cam["t"] for f in fr}
+                rows, track_ids = score_camera(pred, trk, seen_by, rig_world, rig_cam, fr, not undistort)
+            else:
+                rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, fr, not undistort)
             if v == "ids":
                 rows.update(controls)
+                model_lengths = bone_lengths(np.array([P[CMP] for ps in pred.values() for P in ps.values()]))
             for k, r in rows.items():
                 pooled[v].setdefault(k, []).extend(r)
             summ = {k: summary(r) for k, r in rows.items()}
@@ -752,8 +831,11 @@ def main():
     head = results["variants"]["ids"]["pooled"]
     md += ["#### Per joint, participant ids, all cameras pooled: PA error (mm, mean over frames) and depth extent", "",
            "| scored | " + " | ".join(CMP_NAMES) + " | depth extent ratio (median) |", "|---" * 15 + "|"]
-    exact = results["variants"]["ref2d"]["pooled"]
-    for name, h in [(n, head.get(k, {})) for k, n in ROWS[:2] + ROWS[6:8]] + [("model on the reference's exact 2D", exact.get("model", {}))]:
+    exact, rig = results["variants"]["ref2d"]["pooled"], results["variants"]["rig2d"]["pooled"]
+    for name, h in [(n, head.get(k, {})) for k, n in ROWS[:2] + ROWS[6:8]] + [
+            ("model on the reference's exact 2D", exact.get("model", {})),
+            ("model on the reference redrawn on its skeleton, exact 2D", rig.get("model", {})),
+            ("flat baseline on the same", rig.get("flat", {}))]:
         if h.get("frames"):
             md.append(f"| {name} | " + " | ".join(f"{h[f'pa_{j}_mm']['mean']:.0f}" for j in CMP_NAMES)
                       + f" | {h['depth_extent_ratio']['median']:.2f} |")

@@ -59,36 +59,9 @@ def reference_poses(data):
     return np.array(list(reference_frames(data).values()))
 
 
-# The 13 compared joints as a tree from the pelvis, through a virtual mid-shoulder ("ms").
-TREE = [("pelvis", "r_hip"), ("r_hip", "r_knee"), ("r_knee", "r_ankle"), ("pelvis", "l_hip"), ("l_hip", "l_knee"),
-        ("l_knee", "l_ankle"), ("pelvis", "ms"), ("ms", "l_shoulder"), ("l_shoulder", "l_elbow"), ("l_elbow", "l_wrist"),
-        ("ms", "r_shoulder"), ("r_shoulder", "r_elbow"), ("r_elbow", "r_wrist")]
-IDX = {n: k for k, n in enumerate(mv.CMP_NAMES)}
-
-
-def joint(X, name):
-    if name == "ms":
-        return (X[..., IDX["l_shoulder"], :] + X[..., IDX["r_shoulder"], :]) / 2
-    return X[..., IDX[name], :]
-
-
-def retarget(X, lengths):
-    """Pose X (13, 3) with every bone of TREE set to `lengths`, its directions kept."""
-    pos = {"pelvis": X[IDX["pelvis"]]}
-    for a, b in TREE:
-        d = joint(X, b) - joint(X, a)
-        pos[b] = pos[a] + d / np.linalg.norm(d) * lengths[(a, b)]
-    return np.array([pos[n] for n in mv.CMP_NAMES])
-
-
-def bone_lengths(X):
-    """Each bone of TREE's length in pose(s) X (..., 13, 3): the median over poses."""
-    return {e: np.median(np.linalg.norm(joint(X, e[1]) - joint(X, e[0]), axis=-1)) for e in TREE}
-
-
 def definition_floor(R, lengths):
     """PA-MPJPE (mm) of each pose of R against itself redrawn on `lengths` (None: its own)."""
-    return np.array([pa_to_each(X, retarget(X, lengths or bone_lengths(X))[None])[0] for X in R])
+    return np.array([pa_to_each(X, mv.retarget(X, lengths or mv.bone_lengths(X))[None])[0] for X in R])
 
 
 def row(name, v):
@@ -134,12 +107,12 @@ def main():
     print(row("training pose vs other motions", other))
     print(row("control: training pose + 2.4 cm noise per axis vs all", noisy))
     print(row("control, must be 0: training pose vs all (itself included)", itself))
-    print(row("definition floor: each real pose on the training skeleton's bone lengths", definition_floor(R, bone_lengths(P))))
+    print(row("definition floor: each real pose on the training skeleton's bone lengths", definition_floor(R, mv.bone_lengths(P))))
     print(row("control, must be 0: each real pose on its own bone lengths", definition_floor(R, None)))
-    real_len, train_len = bone_lengths(R), bone_lengths(P)
+    real_len, train_len = mv.bone_lengths(R), mv.bone_lengths(P)
     print("\nBone lengths, median m (the mid-shoulder is the shoulders' midpoint):\n")
     print("| bone | real reference | training | ratio |\n|---|---|---|---|")
-    for e in TREE:
+    for e in mv.TREE:
         print(f"| {e[0]} - {e[1]} | {real_len[e]:.3f} | {train_len[e]:.3f} | {real_len[e] / train_len[e]:.2f} |")
 
 

@@ -66,6 +66,7 @@ pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[Str
             alpha: 0.0,
             beta: 0.0,
             limb_donor: None,
+            trunk_bend: None,
         })
         .collect();
     Some(Scene { image, intrinsics: cam, persons: placed, people, camera_height, gamma: 0.0, phi, plane })

@@ -134,6 +134,13 @@ pub struct AugmentConfig {
     /// 4 of its limbs (a uniform non-empty subset) from another motion window, to cover poses
     /// the motion capture does not hold. 0 is off and draws nothing, so clips stay as they were.
     pub limb_mix: f64,
+    /// Trunk bending ([`limbs::bend_trunk`]): the probability that a person's upper body is
+    /// turned about the hips' axis by an angle drawn from `trunk_bend_range`, once per person
+    /// and clip, before its limbs are mixed. 0 is off and draws nothing, so clips stay as they
+    /// were.
+    pub trunk_bend: f64,
+    /// The trunk bend's angle range, radians, positive forward (within [-pi/2, pi/2]).
+    pub trunk_bend_range: [f32; 2],
     /// Every joint at least this far in front of the camera, metres.
     pub min_depth: f32,
     /// Every root at most this far in front of the camera, metres (PT would otherwise be free to
@@ -176,6 +183,9 @@ impl Default for AugmentConfig {
             jitter_px: 1.0,
             hip_spread: [0.0, 0.0],
             limb_mix: 0.0,
+            trunk_bend: 0.0,
+            // From 20 degrees back to 90 forward: a trunk's hip and spine flexion together.
+            trunk_bend_range: [-0.35, 1.57],
             min_depth: 0.5,
             max_depth: 30.0,
             max_attempts: 50,
@@ -225,8 +235,16 @@ impl AugmentConfig {
         if !(self.hip_spread[0] >= 0.0 && self.hip_spread[0] <= self.hip_spread[1] && self.hip_spread[1] <= 0.2) {
             return bad(format!("hip_spread must be 0 <= low <= high <= 0.2 m, found {:?}", self.hip_spread));
         }
-        if !(0.0..=1.0).contains(&self.flip_probability) || !(0.0..=1.0).contains(&self.limb_mix) || self.max_attempts == 0 {
-            return bad("flip_probability and limb_mix in [0, 1], and max_attempts >= 1".into());
+        if !(0.0..=1.0).contains(&self.flip_probability)
+            || !(0.0..=1.0).contains(&self.limb_mix)
+            || !(0.0..=1.0).contains(&self.trunk_bend)
+            || self.max_attempts == 0
+        {
+            return bad("flip_probability, limb_mix and trunk_bend in [0, 1], and max_attempts >= 1".into());
+        }
+        let half_turn = std::f32::consts::FRAC_PI_2 + 1e-3;
+        if !(range_ok(self.trunk_bend_range) && self.trunk_bend_range[0] >= -half_turn && self.trunk_bend_range[1] <= half_turn) {
+            return bad(format!("trunk_bend_range must be an increasing range within [-pi/2, pi/2], found {:?}", self.trunk_bend_range));
         }
         Ok(())
     }
@@ -257,6 +275,9 @@ pub struct PersonRecord {
     /// Where the limbs came from when the person was limb-mixed (absent otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub limb_donor: Option<limbs::LimbDonor>,
+    /// The trunk bend's angle, radians, when the person was bent (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trunk_bend: Option<f32>,
 }
 
 /// One training clip, slots beyond `persons` empty (confidence 0).
@@ -358,6 +379,16 @@ impl Generator {
         Some(limbs::LimbPick { seq, start, limbs: std::array::from_fn(|i| mask & (1 << i) != 0) })
     }
 
+    /// A trunk bend angle for one person: with probability `trunk_bend`, one drawn from
+    /// `trunk_bend_range`. Draws nothing when trunk bending is off.
+    fn draw_bend(&self, rng: &mut Rng) -> Option<f32> {
+        if self.cfg.trunk_bend <= 0.0 || !rng.bernoulli(self.cfg.trunk_bend) {
+            return None;
+        }
+        let [lo, hi] = self.cfg.trunk_bend_range;
+        Some(rng.range(lo as f64, hi as f64) as f32)
+    }
+
     /// Clip number `index` of this generator's endless stream.
     pub fn clip(&self, index: u64) -> Result<Clip, AugmentError> {
         let mut rng = Rng::stream(self.seed, index);
@@ -365,7 +396,9 @@ impl Generator {
             let n = self.cfg.persons_min + rng.below(self.cfg.persons_max - self.cfg.persons_min + 1);
             let picks: Vec<(usize, usize)> = (0..n).map(|_| self.draw_window(&mut rng)).collect();
             let donors: Vec<Option<limbs::LimbPick>> = (0..n).map(|_| self.draw_donor(&mut rng)).collect();
-            if let Some(scene) = Scene::compose(&self.cfg, &self.seqs, &picks, &donors, &mut rng) {
+            let bends: Vec<Option<f32>> = (0..n).map(|_| self.draw_bend(&mut rng)).collect();
+            let edits = scene::PoseEdits { donors: &donors, bends: &bends };
+            if let Some(scene) = Scene::compose(&self.cfg, &self.seqs, &picks, edits, &mut rng) {
                 return Ok(occlusion::observe(&self.cfg, scene, index, &mut rng));
             }
         }

@@ -1,13 +1,19 @@
-//! Limb mixing: poses the motion capture does not hold, made from the poses it does.
+//! Limb mixing and trunk bending: poses the motion capture does not hold, made from the poses it
+//! does.
 //!
-//! A person keeps its own torso, head and bone lengths, and takes the bone directions of one or
+//! Limb mixing: a person keeps its own torso, head and bone lengths, and takes the bone directions of one or
 //! more limbs from a donor motion, frame by frame, measured in each body's own frame (so the
 //! donor's facing and position do not matter). The multi-view check found the real balancing
 //! poses 90 mm (PA-MPJPE, median 95) from their nearest training pose, where a training pose's
 //! nearest pose in another motion is 13 mm (median) away: the lifter cannot draw what it never
 //! saw. Both windows are smooth in time, so the mixed motion is too.
+//!
+//! Trunk bending: the upper body turned forward or back about the hips' axis, by one angle per
+//! person and clip. The motions hold bows but few trunks pitched over a standing leg. Bent before
+//! limbs are mixed, a mixed leg follows the bent spine (a standing donor leg becomes a leg held
+//! out behind), while an unmixed leg keeps standing.
 
-use crate::geometry::{add, apply, cross, dot, norm, normalize, scale, sub, V3};
+use crate::geometry::{add, apply, cross, dot, norm, normalize, rotate_about, rotation, scale, sub, V3};
 use crate::K;
 use potr3d_core::skeleton::body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
 use serde::{Deserialize, Serialize};
@@ -15,6 +21,9 @@ use serde::{Deserialize, Serialize};
 /// The four limbs as (attachment, middle, end) joints of body15: right leg, left leg, left arm,
 /// right arm. The attachment (hip or shoulder) stays the base's.
 pub const LIMBS: [[usize; 3]; 4] = [[1, 2, 3], [4, 5, 6], [9, 10, 11], [12, 13, 14]];
+
+/// The upper body of body15 (thorax, head, both arms): what [`bend_trunk`] turns.
+pub const UPPER_BODY: [usize; 8] = [7, 8, 9, 10, 11, 12, 13, 14];
 
 /// Where a mixed person's limbs came from, kept for inspection and tests.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -71,6 +80,23 @@ pub fn mix_limbs(base: &[V3; K], donor: &[V3; K], limbs: [bool; 4]) -> [V3; K] {
             let local = apply(&fd, normalize(sub(donor[b], donor[a])));
             out[b] = add(out[a], scale(to_world(&fb, local), norm(sub(base[b], base[a]))));
         }
+    }
+    out
+}
+
+/// `p` bent at the hips: the upper body ([`UPPER_BODY`]) turned by `angle` radians about the
+/// line through the pelvis along the hips' axis, forward for a positive angle (the thorax moves
+/// towards the body's front). Bones keep their lengths and the legs stay where they are. `p`
+/// unchanged where its body frame is degenerate.
+pub fn bend_trunk(p: &[V3; K], angle: f32) -> [V3; K] {
+    let Some(frame) = body_frame(p, (L_HIP, R_HIP)) else {
+        return *p;
+    };
+    // About the right-to-left axis, a positive turn takes up (the spine) towards forward.
+    let rot = rotation(frame[0], angle);
+    let mut out = *p;
+    for j in UPPER_BODY {
+        out[j] = rotate_about(&rot, p[PELVIS], p[j]);
     }
     out
 }

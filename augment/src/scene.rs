@@ -1,7 +1,7 @@
 //! Composing persons into one camera-space scene: placement, then PR, GPT, GPR and PT.
 
 use crate::geometry::{add, apply, dot, fit_plane, rotate_about, rotation, scale, sub, Plane, V3};
-use crate::limbs::{mix_limbs, LimbDonor, LimbPick};
+use crate::limbs::{bend_trunk, mix_limbs, LimbDonor, LimbPick};
 use crate::{AugmentConfig, PersonRecord, Sequence, K};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::rng::Rng;
@@ -92,17 +92,20 @@ pub fn is_valid(frames: &[[V3; K]], cam: &Intrinsics, image: ImageSize, depth: [
     })
 }
 
+/// What changes each person's own pose before placement, one entry per pick (a missing entry
+/// changes nothing).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PoseEdits<'a> {
+    /// The limb donor, where the person's limbs are mixed.
+    pub donors: &'a [Option<LimbPick>],
+    /// The trunk bend angle (radians), where the person is bent; applied before the mixing.
+    pub bends: &'a [Option<f32>],
+}
+
 impl Scene {
-    /// Composes one scene from `picks` (sequence, start frame), each person's limbs mixed from
-    /// its entry in `donors` where there is one. `None` when the draw gives no valid scene (the
-    /// caller draws again).
-    pub fn compose(
-        cfg: &AugmentConfig,
-        seqs: &[Sequence],
-        picks: &[(usize, usize)],
-        donors: &[Option<LimbPick>],
-        rng: &mut Rng,
-    ) -> Option<Scene> {
+    /// Composes one scene from `picks` (sequence, start frame), each person's pose first edited
+    /// as `edits` says. `None` when the draw gives no valid scene (the caller draws again).
+    pub fn compose(cfg: &AugmentConfig, seqs: &[Sequence], picks: &[(usize, usize)], edits: PoseEdits, rng: &mut Rng) -> Option<Scene> {
         let sw = cfg.switches;
         let t = cfg.frames;
         // Camera.
@@ -122,13 +125,18 @@ impl Scene {
             let flipped = sw.flip && rng.bernoulli(cfg.flip_probability);
             let size = if sw.body_size { uniform(rng, cfg.size_range) } else { 1.0 };
             let azimuth = rng.range(0.0, std::f64::consts::TAU) as f32;
-            let donor = donors.get(i).copied().flatten();
+            let donor = edits.donors.get(i).copied().flatten();
+            let bend = edits.bends.get(i).copied().flatten();
             let mut frames: Vec<[V3; K]> = seq.frames[start..start + t]
                 .iter()
                 .enumerate()
+                .map(|(f, p)| match bend {
+                    Some(angle) => (f, bend_trunk(p, angle)),
+                    None => (f, *p),
+                })
                 .map(|(f, p)| match donor {
-                    Some(d) => mix_limbs(p, &seqs[d.seq].frames[d.start + f], d.limbs),
-                    None => *p,
+                    Some(d) => mix_limbs(&p, &seqs[d.seq].frames[d.start + f], d.limbs),
+                    None => p,
                 })
                 .map(|p| if flipped { flip_pose(&p) } else { p })
                 .collect();
@@ -160,6 +168,7 @@ impl Scene {
                 alpha: 0.0,
                 beta: 0.0,
                 limb_donor: donor.map(|d| LimbDonor { source: seqs[d.seq].name.clone(), start_frame: d.start, limbs: d.limbs }),
+                trunk_bend: bend,
             });
         }
 

@@ -271,3 +271,65 @@ fn limb_mixing_is_off_by_default_and_keeps_each_skeleton_rigid_when_on() {
     // The setting is refused outside [0, 1].
     assert!(Generator::new(AugmentConfig { limb_mix: 1.5, ..base }, motions(), 1).is_err());
 }
+
+#[test]
+fn a_bent_trunk_turns_the_upper_body_forward_and_keeps_every_bone() {
+    use potr3d_augment::geometry::{cross, dot, normalize};
+    use potr3d_augment::limbs::{bend_trunk, UPPER_BODY};
+    let base = motions()[1].frames[20];
+    let spine = |p: &[[f32; 3]; K]| normalize(sub(p[7], p[0]));
+    // The body's forward: across (right to left hip) x the spine, as the limb module's frame.
+    let forward = normalize(cross(normalize(sub(base[4], base[1])), spine(&base)));
+    for angle in [-0.35f32, 0.4, 1.0, 1.57] {
+        let out = bend_trunk(&base, angle);
+        let b = (bones(&out), bones(&base));
+        assert!(b.0.iter().zip(&b.1).all(|(x, y)| (x - y).abs() < 1e-5), "bone lengths {b:?}");
+        // The spine turned by the angle, towards the front for a positive angle.
+        let turned = dot(spine(&out), spine(&base)).clamp(-1.0, 1.0).acos();
+        assert!((turned - angle.abs()).abs() < 1e-3, "angle {angle}: spine turned {turned}");
+        let lean = dot(spine(&out), forward) - dot(spine(&base), forward);
+        assert!(lean * angle > 0.0, "angle {angle}: lean {lean}");
+        // Pelvis and legs stay; every upper-body joint moves.
+        for j in 0..7 {
+            assert_eq!(out[j], base[j], "joint {j}");
+        }
+        for j in UPPER_BODY {
+            assert!(norm(sub(out[j], base[j])) > 0.01, "angle {angle}: joint {j} did not move");
+        }
+    }
+    // Negative control: no angle, no change.
+    assert!(bend_trunk(&base, 0.0).iter().zip(&base).all(|(p, q)| norm(sub(*p, *q)) < 1e-6));
+}
+
+#[test]
+fn trunk_bending_is_off_by_default_and_bends_within_its_range_when_on() {
+    let base = AugmentConfig { jitter_px: 0.0, ..AugmentConfig::default() };
+    let off = generator(base.clone(), 8).clips(0, 20, 1).unwrap();
+    assert!(off.iter().all(|c| c.people.iter().all(|p| p.trunk_bend.is_none())));
+    let range = [0.5f32, 1.2];
+    let on_cfg = AugmentConfig { trunk_bend: 1.0, trunk_bend_range: range, limb_mix: 0.5, ..base.clone() };
+    let on = generator(on_cfg, 8).clips(0, 20, 2).unwrap();
+    let mut bent = 0;
+    for c in &on {
+        for (n, rec) in c.people.iter().enumerate() {
+            let angle = rec.trunk_bend.expect("trunk_bend 1 bends everyone");
+            assert!((range[0]..=range[1]).contains(&angle), "{angle}");
+            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
+            let first = bones(&pose(0));
+            for t in 1..c.t {
+                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
+            }
+            bent += 1;
+        }
+    }
+    assert!(bent >= 20, "{bent}");
+    assert!(on.iter().zip(&off).any(|(a, b)| a.joints_cam != b.joints_cam));
+    // Refused: a probability outside [0, 1], a range past a quarter turn or decreasing.
+    for bad in [
+        AugmentConfig { trunk_bend: 1.5, ..base.clone() },
+        AugmentConfig { trunk_bend_range: [-0.2, 2.0], ..base.clone() },
+        AugmentConfig { trunk_bend_range: [0.5, 0.2], ..base },
+    ] {
+        assert!(Generator::new(bad, motions(), 1).is_err());
+    }
+}

@@ -116,15 +116,48 @@ pub struct Keypoint2 {
     pub score: f32,
 }
 
-/// Maps one person's COCO-17 keypoints to body15.
+/// Where a 2D detector's COCO-17 hips and shoulders sit against the motion-capture joints that
+/// body15 is trained on, as the map [`coco17_to_body15`] applies.
 ///
-/// - limbs (hips, knees, ankles, shoulders, elbows, wrists) are taken as they are;
-/// - pelvis = midpoint of the two hips, thorax = midpoint of the two shoulders, each with the
-///   smaller of the two confidences (a midpoint is only as good as its worse end);
+/// Measured on the Pose2Sim balancing trial's multi-view reference (OpenPose BODY_25B,
+/// triangulated; `scripts/pose_coverage.py`'s bone table) against the training rigs' medians:
+/// the detector's hips are 0.116 m from the mid-hip against the rigs' 0.068 m, and its upper
+/// arms 0.05 m longer (0.285 against 0.234 m, where the legs are no longer than the rigs'), as
+/// shoulders placed 0.05 m higher make them: a tenth of its 0.50 m mid-hip to mid-shoulder line. Checked on the other
+/// Pose2Sim trial (a child and the adult): docs/collapse.md, "Seventh session".
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorDefinitions {
+    /// Each hip's distance from the mid-hip, times this.
+    pub hip_scale: f32,
+    /// Each shoulder moved towards the mid-hip by this fraction of the mid-shoulder to mid-hip line.
+    pub shoulder_drop: f32,
+}
+
+/// The map `coco17_to_body15` applies: from the detector's definitions to the rigs'.
+pub const DETECTOR_TO_RIG: DetectorDefinitions = DetectorDefinitions { hip_scale: 0.586, shoulder_drop: 0.10 };
+
+impl DetectorDefinitions {
+    /// No change.
+    pub const IDENTITY: DetectorDefinitions = DetectorDefinitions { hip_scale: 1.0, shoulder_drop: 0.0 };
+}
+
+/// Maps one person's COCO-17 keypoints to body15, with the detector's hips and shoulders moved
+/// to where the rigs' joints are ([`DETECTOR_TO_RIG`]).
+///
+/// - knees, ankles, elbows and wrists are taken as they are;
+/// - hips and shoulders are moved by [`DETECTOR_TO_RIG`] when both hips (for the hips) or both
+///   hips and both shoulders (for the shoulders) reach `threshold`; as they are otherwise;
+/// - pelvis = midpoint of the two hips, thorax = midpoint of the two (moved) shoulders, each with
+///   the smaller of the two confidences (a midpoint is only as good as its worse end);
 /// - head = mean of the face points (nose, eyes, ears) whose confidence reaches `threshold`,
 ///   with their mean confidence; when none does, the mean of all five with the highest of their
 ///   confidences (which is then below the threshold, so the joint stays masked).
 pub fn coco17_to_body15(coco: &[Keypoint2; 17], threshold: f32) -> [Keypoint2; 15] {
+    coco17_to_body15_with(coco, threshold, DETECTOR_TO_RIG)
+}
+
+/// [`coco17_to_body15`] with the given definitions map.
+pub fn coco17_to_body15_with(coco: &[Keypoint2; 17], threshold: f32, defs: DetectorDefinitions) -> [Keypoint2; 15] {
     let mid = |a: Keypoint2, b: Keypoint2| Keypoint2 { x: 0.5 * (a.x + b.x), y: 0.5 * (a.y + b.y), score: a.score.min(b.score) };
     let face = &coco[0..5];
     let confident: Vec<&Keypoint2> = face.iter().filter(|k| k.score >= threshold).collect();
@@ -143,8 +176,21 @@ pub fn coco17_to_body15(coco: &[Keypoint2; 17], threshold: f32) -> [Keypoint2; 1
             score: confident.iter().map(|k| k.score).sum::<f32>() / n,
         }
     };
-    let (l_sh, r_sh, l_el, r_el, l_wr, r_wr) = (coco[5], coco[6], coco[7], coco[8], coco[9], coco[10]);
-    let (l_hip, r_hip, l_kn, r_kn, l_an, r_an) = (coco[11], coco[12], coco[13], coco[14], coco[15], coco[16]);
+    let (mut l_sh, mut r_sh, l_el, r_el, l_wr, r_wr) = (coco[5], coco[6], coco[7], coco[8], coco[9], coco[10]);
+    let (mut l_hip, mut r_hip, l_kn, r_kn, l_an, r_an) = (coco[11], coco[12], coco[13], coco[14], coco[15], coco[16]);
+    let hips = mid(l_hip, r_hip);
+    if hips.score >= threshold {
+        let shoulders = mid(l_sh, r_sh);
+        if shoulders.score >= threshold {
+            let (dx, dy) = (defs.shoulder_drop * (hips.x - shoulders.x), defs.shoulder_drop * (hips.y - shoulders.y));
+            for k in [&mut l_sh, &mut r_sh] {
+                (k.x, k.y) = (k.x + dx, k.y + dy);
+            }
+        }
+        for k in [&mut l_hip, &mut r_hip] {
+            (k.x, k.y) = (hips.x + defs.hip_scale * (k.x - hips.x), hips.y + defs.hip_scale * (k.y - hips.y));
+        }
+    }
     [mid(l_hip, r_hip), r_hip, r_kn, r_an, l_hip, l_kn, l_an, mid(l_sh, r_sh), head, l_sh, l_el, l_wr, r_sh, r_el, r_wr]
 }
 
@@ -177,10 +223,53 @@ mod tests {
             k.score = 0.1; // below threshold: must not pull the head
             k.x = -1000.0;
         }
-        let b = coco17_to_body15(&coco, 0.3);
+        let b = coco17_to_body15_with(&coco, 0.3, DetectorDefinitions::IDENTITY);
         assert_eq!((b[0].x, b[0].y, b[0].score), (20.0, 30.0, 0.6));
         assert_eq!(b[8].x, 150.0);
         assert_eq!(b[1], coco[12]); // r_hip is COCO right_hip
         assert_eq!(b[4], coco[11]);
+    }
+
+    /// A standing person's COCO-17 points: shoulders at y 100, hips at y 300 (40 px apart).
+    fn standing() -> [Keypoint2; 17] {
+        let mut coco = [Keypoint2 { x: 500.0, y: 50.0, score: 0.9 }; 17];
+        let at = |x: f32, y: f32| Keypoint2 { x, y, score: 0.9 };
+        (coco[5], coco[6]) = (at(560.0, 100.0), at(440.0, 100.0));
+        (coco[11], coco[12]) = (at(520.0, 300.0), at(480.0, 300.0));
+        (coco[13], coco[14], coco[15], coco[16]) = (at(520.0, 420.0), at(480.0, 420.0), at(520.0, 540.0), at(480.0, 540.0));
+        coco
+    }
+
+    #[test]
+    fn detector_hips_come_in_and_shoulders_down_to_the_rigs_joints() {
+        let coco = standing();
+        let b = coco17_to_body15(&coco, 0.3);
+        let d = DETECTOR_TO_RIG;
+        // Hips about their unchanged midpoint; shoulders a tenth of the 200 px spine down.
+        assert_eq!((b[0].x, b[0].y), (500.0, 300.0));
+        assert!((b[4].x - (500.0 + 20.0 * d.hip_scale)).abs() < 1e-3 && (b[1].x - (500.0 - 20.0 * d.hip_scale)).abs() < 1e-3);
+        assert!((b[9].y - (100.0 + 200.0 * d.shoulder_drop)).abs() < 1e-3 && b[9].x == 560.0);
+        assert!((b[7].y - b[9].y).abs() < 1e-3, "the thorax is the moved shoulders' midpoint");
+        // Knees, ankles and the head as they were.
+        assert_eq!((b[2], b[5], b[3], b[6]), (coco[14], coco[13], coco[16], coco[15]));
+        // Negative control: the identity map leaves hips and shoulders where the detector put them.
+        let raw = coco17_to_body15_with(&coco, 0.3, DetectorDefinitions::IDENTITY);
+        assert_eq!((raw[4], raw[9]), (coco[11], coco[5]));
+        assert_ne!((b[4], b[9]), (raw[4], raw[9]));
+    }
+
+    #[test]
+    fn a_missing_hip_leaves_the_other_joints_where_the_detector_put_them() {
+        let mut coco = standing();
+        coco[12] = Keypoint2 { x: 0.0, y: 0.0, score: 0.0 };
+        let b = coco17_to_body15(&coco, 0.3);
+        // No valid mid-hip: nothing to move the left hip or the shoulders towards.
+        assert_eq!((b[4], b[9], b[12]), (coco[11], coco[5], coco[6]));
+        // A missing shoulder still lets the hips move, and leaves the other shoulder.
+        let mut coco = standing();
+        coco[6].score = 0.1;
+        let b = coco17_to_body15(&coco, 0.3);
+        assert_eq!(b[9], coco[5]);
+        assert_ne!(b[4], coco[11]);
     }
 }
