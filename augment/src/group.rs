@@ -67,6 +67,7 @@ pub fn compose_group(cfg: &AugmentConfig, persons: &[Vec<[V3; K]>], names: &[Str
             beta: 0.0,
             limb_donor: None,
             trunk_bend: None,
+            bone_scales: None,
         })
         .collect();
     Some(Scene { image, intrinsics: cam, persons: placed, people, camera_height, gamma: 0.0, phi, plane })

@@ -141,6 +141,10 @@ pub struct AugmentConfig {
     pub trunk_bend: f64,
     /// The trunk bend's angle range, radians, positive forward (within [-pi/2, pi/2]).
     pub trunk_bend_range: [f32; 2],
+    /// Bone scaling ([`limbs::scale_bones`]): each of a person's eight bone groups scaled by a
+    /// factor drawn from U[1 - b, 1 + b], once per person and clip, before the trunk is bent
+    /// and limbs are mixed. 0 is off and draws nothing, so clips stay as they were.
+    pub bone_scale: f32,
     /// Every joint at least this far in front of the camera, metres.
     pub min_depth: f32,
     /// Every root at most this far in front of the camera, metres (PT would otherwise be free to
@@ -186,6 +190,7 @@ impl Default for AugmentConfig {
             trunk_bend: 0.0,
             // From 20 degrees back to 90 forward: a trunk's hip and spine flexion together.
             trunk_bend_range: [-0.35, 1.57],
+            bone_scale: 0.0,
             min_depth: 0.5,
             max_depth: 30.0,
             max_attempts: 50,
@@ -242,6 +247,9 @@ impl AugmentConfig {
         {
             return bad("flip_probability, limb_mix and trunk_bend in [0, 1], and max_attempts >= 1".into());
         }
+        if !(0.0..=0.5).contains(&self.bone_scale) {
+            return bad(format!("bone_scale must be in [0, 0.5], found {}", self.bone_scale));
+        }
         let half_turn = std::f32::consts::FRAC_PI_2 + 1e-3;
         if !(range_ok(self.trunk_bend_range) && self.trunk_bend_range[0] >= -half_turn && self.trunk_bend_range[1] <= half_turn) {
             return bad(format!("trunk_bend_range must be an increasing range within [-pi/2, pi/2], found {:?}", self.trunk_bend_range));
@@ -278,6 +286,9 @@ pub struct PersonRecord {
     /// The trunk bend's angle, radians, when the person was bent (absent otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trunk_bend: Option<f32>,
+    /// The bone groups' factors ([`limbs::BONE_GROUP`]) when bones were scaled (absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bone_scales: Option<[f32; 8]>,
 }
 
 /// One training clip, slots beyond `persons` empty (confidence 0).
@@ -389,6 +400,16 @@ impl Generator {
         Some(rng.range(lo as f64, hi as f64) as f32)
     }
 
+    /// Bone factors for one person, each from U[1 - b, 1 + b]. Draws nothing when bone scaling
+    /// is off.
+    fn draw_bone_scales(&self, rng: &mut Rng) -> Option<[f32; 8]> {
+        let b = self.cfg.bone_scale as f64;
+        if b <= 0.0 {
+            return None;
+        }
+        Some(std::array::from_fn(|_| rng.range(1.0 - b, 1.0 + b) as f32))
+    }
+
     /// Clip number `index` of this generator's endless stream.
     pub fn clip(&self, index: u64) -> Result<Clip, AugmentError> {
         let mut rng = Rng::stream(self.seed, index);
@@ -397,7 +418,8 @@ impl Generator {
             let picks: Vec<(usize, usize)> = (0..n).map(|_| self.draw_window(&mut rng)).collect();
             let donors: Vec<Option<limbs::LimbPick>> = (0..n).map(|_| self.draw_donor(&mut rng)).collect();
             let bends: Vec<Option<f32>> = (0..n).map(|_| self.draw_bend(&mut rng)).collect();
-            let edits = scene::PoseEdits { donors: &donors, bends: &bends };
+            let bones: Vec<Option<[f32; 8]>> = (0..n).map(|_| self.draw_bone_scales(&mut rng)).collect();
+            let edits = scene::PoseEdits { donors: &donors, bends: &bends, bones: &bones };
             if let Some(scene) = Scene::compose(&self.cfg, &self.seqs, &picks, edits, &mut rng) {
                 return Ok(occlusion::observe(&self.cfg, scene, index, &mut rng));
             }

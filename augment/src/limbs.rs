@@ -8,6 +8,11 @@
 //! nearest pose in another motion is 13 mm (median) away: the lifter cannot draw what it never
 //! saw. Both windows are smooth in time, so the mixed motion is too.
 //!
+//! Bone scaling: each person's own proportions, every bone pair (hips, thighs, shins, spine, head,
+//! clavicles, upper arms, forearms) scaled by its own factor, once per person and clip. The
+//! motions come from three rigs, so the lifter has seen three sets of proportions; people have
+//! many.
+//!
 //! Trunk bending: the upper body turned forward or back about the hips' axis, by one angle per
 //! person and clip. The motions hold bows but few trunks pitched over a standing leg. Bent before
 //! limbs are mixed, a mixed leg follows the bent spine (a standing donor leg becomes a leg held
@@ -97,6 +102,23 @@ pub fn bend_trunk(p: &[V3; K], angle: f32) -> [V3; K] {
     let mut out = *p;
     for j in UPPER_BODY {
         out[j] = rotate_about(&rot, p[PELVIS], p[j]);
+    }
+    out
+}
+
+/// The bone group of each body15 joint's bone (the bone from its parent), for [`scale_bones`]:
+/// 0 hips, 1 thighs, 2 shins, 3 spine (pelvis to thorax), 4 head, 5 clavicles (thorax to
+/// shoulder), 6 upper arms, 7 forearms; left and right share a group. The pelvis has none.
+pub const BONE_GROUP: [usize; K] = [usize::MAX, 0, 1, 2, 0, 1, 2, 3, 4, 5, 6, 7, 5, 6, 7];
+
+/// `p` with each bone (joint minus parent) scaled by its group's factor in `factors`, built from
+/// the pelvis outwards, so every joint below a scaled bone moves with it and directions stay.
+pub fn scale_bones(p: &[V3; K], factors: [f32; 8]) -> [V3; K] {
+    let parents = potr3d_core::BODY15.parents;
+    let mut out = *p;
+    for j in 1..K {
+        let a = parents[j] as usize;
+        out[j] = add(out[a], scale(sub(p[j], p[a]), factors[BONE_GROUP[j]]));
     }
     out
 }

@@ -1,7 +1,7 @@
 //! Composing persons into one camera-space scene: placement, then PR, GPT, GPR and PT.
 
 use crate::geometry::{add, apply, dot, fit_plane, rotate_about, rotation, scale, sub, Plane, V3};
-use crate::limbs::{bend_trunk, mix_limbs, LimbDonor, LimbPick};
+use crate::limbs::{bend_trunk, mix_limbs, scale_bones, LimbDonor, LimbPick};
 use crate::{AugmentConfig, PersonRecord, Sequence, K};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::rng::Rng;
@@ -100,6 +100,8 @@ pub struct PoseEdits<'a> {
     pub donors: &'a [Option<LimbPick>],
     /// The trunk bend angle (radians), where the person is bent; applied before the mixing.
     pub bends: &'a [Option<f32>],
+    /// The bone groups' factors, where the person's bones are scaled; applied first.
+    pub bones: &'a [Option<[f32; 8]>],
 }
 
 impl Scene {
@@ -127,12 +129,17 @@ impl Scene {
             let azimuth = rng.range(0.0, std::f64::consts::TAU) as f32;
             let donor = edits.donors.get(i).copied().flatten();
             let bend = edits.bends.get(i).copied().flatten();
+            let bones = edits.bones.get(i).copied().flatten();
             let mut frames: Vec<[V3; K]> = seq.frames[start..start + t]
                 .iter()
+                .map(|p| match bones {
+                    Some(factors) => scale_bones(p, factors),
+                    None => *p,
+                })
                 .enumerate()
                 .map(|(f, p)| match bend {
-                    Some(angle) => (f, bend_trunk(p, angle)),
-                    None => (f, *p),
+                    Some(angle) => (f, bend_trunk(&p, angle)),
+                    None => (f, p),
                 })
                 .map(|(f, p)| match donor {
                     Some(d) => mix_limbs(&p, &seqs[d.seq].frames[d.start + f], d.limbs),
@@ -169,6 +176,7 @@ impl Scene {
                 beta: 0.0,
                 limb_donor: donor.map(|d| LimbDonor { source: seqs[d.seq].name.clone(), start_frame: d.start, limbs: d.limbs }),
                 trunk_bend: bend,
+                bone_scales: bones,
             });
         }
 

@@ -333,3 +333,47 @@ fn trunk_bending_is_off_by_default_and_bends_within_its_range_when_on() {
         assert!(Generator::new(bad, motions(), 1).is_err());
     }
 }
+
+#[test]
+fn scaled_bones_keep_their_directions_and_take_their_groups_factor() {
+    use potr3d_augment::geometry::{dot, normalize};
+    use potr3d_augment::limbs::{scale_bones, BONE_GROUP};
+    let base = motions()[2].frames[33];
+    let factors = [0.9, 1.1, 0.95, 1.05, 0.92, 1.08, 0.97, 1.03];
+    let out = scale_bones(&base, factors);
+    let parents = potr3d_core::BODY15.parents;
+    for j in 1..K {
+        let a = parents[j] as usize;
+        let (b0, b1) = (sub(base[j], base[a]), sub(out[j], out[a]));
+        let ratio = norm(b1) / norm(b0);
+        assert!((ratio - factors[BONE_GROUP[j]]).abs() < 1e-4, "joint {j}: ratio {ratio}");
+        assert!(dot(normalize(b0), normalize(b1)) > 1.0 - 1e-5, "joint {j} turned");
+    }
+    assert_eq!(out[0], base[0]);
+    // Negative control: factors of 1 change nothing.
+    assert!(scale_bones(&base, [1.0; 8]).iter().zip(&base).all(|(p, q)| norm(sub(*p, *q)) < 1e-6));
+}
+
+#[test]
+fn bone_scaling_is_off_by_default_and_keeps_each_skeleton_rigid_when_on() {
+    let base = AugmentConfig { jitter_px: 0.0, ..AugmentConfig::default() };
+    let off = generator(base.clone(), 9).clips(0, 20, 1).unwrap();
+    assert!(off.iter().all(|c| c.people.iter().all(|p| p.bone_scales.is_none())));
+    let on = generator(AugmentConfig { bone_scale: 0.1, limb_mix: 0.5, ..base.clone() }, 9).clips(0, 20, 2).unwrap();
+    let mut scaled = 0;
+    for c in &on {
+        for (n, rec) in c.people.iter().enumerate() {
+            let f = rec.bone_scales.expect("bone_scale > 0 scales everyone");
+            assert!(f.iter().all(|x| (0.9..=1.1).contains(x)), "{f:?}");
+            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
+            let first = bones(&pose(0));
+            for t in 1..c.t {
+                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
+            }
+            scaled += 1;
+        }
+    }
+    assert!(scaled >= 20, "{scaled}");
+    assert!(on.iter().zip(&off).any(|(a, b)| a.joints_cam != b.joints_cam));
+    assert!(Generator::new(AugmentConfig { bone_scale: 0.6, ..base }, motions(), 1).is_err());
+}
