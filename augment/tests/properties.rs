@@ -205,6 +205,16 @@ fn bones(p: &[[f32; 3]; K]) -> Vec<f32> {
     potr3d_core::BODY15.parents.iter().enumerate().skip(1).map(|(j, &a)| norm(sub(p[j], p[a as usize]))).collect()
 }
 
+/// Person `n` of clip `c` keeps every bone's length through the clip (an edited skeleton is still
+/// one rigid skeleton).
+fn assert_rigid(c: &potr3d_augment::Clip, n: usize) {
+    let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
+    let first = bones(&pose(0));
+    for t in 1..c.t {
+        assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)), "person {n}, frame {t}");
+    }
+}
+
 #[test]
 fn a_mixed_limb_keeps_the_base_bones_and_bends_as_the_donor_does() {
     use potr3d_augment::geometry::{apply, rotation};
@@ -256,12 +266,7 @@ fn limb_mixing_is_off_by_default_and_keeps_each_skeleton_rigid_when_on() {
         for (n, rec) in c.people.iter().enumerate() {
             let donor = rec.limb_donor.as_ref().expect("limb_mix 1 mixes everyone");
             assert!(donor.limbs.iter().any(|&l| l));
-            // The skeleton is the base's: every bone keeps its length through the clip.
-            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
-            let first = bones(&pose(0));
-            for t in 1..c.t {
-                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
-            }
+            assert_rigid(c, n);
             mixed += 1;
         }
     }
@@ -314,11 +319,7 @@ fn trunk_bending_is_off_by_default_and_bends_within_its_range_when_on() {
         for (n, rec) in c.people.iter().enumerate() {
             let angle = rec.trunk_bend.expect("trunk_bend 1 bends everyone");
             assert!((range[0]..=range[1]).contains(&angle), "{angle}");
-            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
-            let first = bones(&pose(0));
-            for t in 1..c.t {
-                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
-            }
+            assert_rigid(c, n);
             bent += 1;
         }
     }
@@ -365,11 +366,7 @@ fn bone_scaling_is_off_by_default_and_keeps_each_skeleton_rigid_when_on() {
         for (n, rec) in c.people.iter().enumerate() {
             let f = rec.bone_scales.expect("bone_scale > 0 scales everyone");
             assert!(f.iter().all(|x| (0.9..=1.1).contains(x)), "{f:?}");
-            let pose = |t: usize| std::array::from_fn::<[f32; 3], K, _>(|k| c.joint(t, n, k));
-            let first = bones(&pose(0));
-            for t in 1..c.t {
-                assert!(bones(&pose(t)).iter().zip(&first).all(|(a, b)| (a - b).abs() < 1e-4 * b.max(0.1)));
-            }
+            assert_rigid(c, n);
             scaled += 1;
         }
     }
