@@ -11,7 +11,8 @@ import sys
 BLOCKS = [("full", "full model (SPST + IPST + SJTT)"), ("full-seed2", "full model, seed 2 (run-to-run spread)"), ("no-ipst", "without IPST"), ("no-sjtt", "without SJTT")]
 AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + PR + GPT"), ("aug-pt-pr-gpt-seed2", "PT + PR + GPT, seed 2"), ("full", "PT + PR + GPT + GPR (all four)"), ("full-seed2", "all four, seed 2")]
 # New data-engine parts, each against the control (the full model, seeds 1 and 2).
-DATA = [("full", "control (the shipped recipe)"), ("full-seed2", "control, seed 2"), ("trunk-bend", "+ trunk bending (p 0.3, -20 to 90 degrees)")]
+DATA = [("full", "control (the shipped recipe)"), ("full-seed2", "control, seed 2"), ("trunk-bend", "+ trunk bending (p 0.3, -20 to 90 degrees)"),
+        ("bone-scale", "+ bone scaling (each bone pair x U[0.9, 1.1])")]
 # The first study's eval files predate some columns; those print as "-".
 COLUMNS = [("mpjpe_abs_mm", "MPJPE abs"), ("mpjpe_rel_mm", "MPJPE rel"), ("pa_mpjpe_mm", "PA-MPJPE"), ("mpjve_abs_mm", "MPJVE abs"), ("mpjve_rel_mm", "MPJVE rel"),
            ("pck_abs", "PCK_abs %"), ("pck_rel", "PCK_rel %"), ("shoulder_ratio", "shoulder ratio"), ("hip_ratio", "hip ratio"), ("root_depth_bias_pct", "depth bias %")]
