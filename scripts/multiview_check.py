@@ -394,26 +394,6 @@ def bone_lengths(X):
 
 
 
-# potr3d moves COCO-17 hips and shoulders to the rigs' joints as it reads them
-# (core/src/skeleton.rs, DETECTOR_TO_RIG): hips about the mid-hip times HIP_SCALE, shoulders
-# towards the mid-hip by SHOULDER_DROP of the mid-shoulder to mid-hip line.
-HIP_SCALE, SHOULDER_DROP = 0.586, 0.10
-
-
-def undo_detector_map(uv):
-    """COCO-17 points (17, 2) px that potr3d's reader maps back to `uv`: for an input already on
-    the rigs' joints (the inverse of DETECTOR_TO_RIG)."""
-    out = uv.copy()
-    mh = 0.5 * (uv[C_LHIP] + uv[C_RHIP])
-    for c in (C_LHIP, C_RHIP):
-        out[c] = mh + (uv[c] - mh) / HIP_SCALE
-    ms_mapped = 0.5 * (uv[C_LSH] + uv[C_RSH])
-    ms = (ms_mapped - SHOULDER_DROP * mh) / (1 - SHOULDER_DROP)
-    for c in (C_LSH, C_RSH):
-        out[c] = uv[c] - SHOULDER_DROP * (mh - ms)
-    return out
-
-
 def rig_coco(X, lengths):
     """A reference's COCO-17 points X (world) with its 13 compared joints redrawn on `lengths`
     (retarget), the face points moved with the mid-shoulder, and the 13 joints as scored (the
@@ -546,14 +526,14 @@ def write_input(files, dst, cam, undistort, keep=None, renumber=None, replace=No
         json.dump(doc, open(os.path.join(dst, name), "w"))
 
 
-def lift(binary, model, folder, cam, out_dir, tag):
+def lift(binary, model, folder, cam, out_dir, tag, extra=()):
     """Runs `potr3d lift`; returns ({frame: {id: (15, 3)}}, {frame: {id: (15, 3) 2D}}, command,
     error text or None)."""
     K, (w, h) = cam["K"], cam["size"]
     poses, tracks = os.path.join(out_dir, f"{tag}.poses3d.json"), os.path.join(out_dir, f"{tag}.tracks2d.json")
     cmd = [binary, "lift", folder, "--format", "openpose-body25b", "--model", model,
            "--camera", f"{K[0,0]:.3f},{K[1,1]:.3f},{K[0,2]:.3f},{K[1,2]:.3f}", "--image-size", f"{int(w)}x{int(h)}",
-           "--out", poses, "--tracks-out", tracks]
+           "--out", poses, "--tracks-out", tracks, *extra]
     print("$ " + " ".join(cmd), file=sys.stderr)
     run = subprocess.run(cmd, capture_output=True, text=True)
     print(run.stdout + run.stderr, file=sys.stderr)
@@ -764,8 +744,8 @@ def main():
     # "rig2d" redraws the reference on the bone lengths the model draws (its medians on the "ids"
     # variant of that camera), feeds that pose's exact projection and scores against it: what is
     # left without the detector's noise and without its joint definitions (hips 1.7 x apart, a
-    # longer torso), i.e. the pose alone. Its 2D is written so that potr3d's reader, which maps
-    # detector joints to the rigs', reads the redrawn pose's exact projection.
+    # longer torso), i.e. the pose alone. It is lifted with --keep-detector-joints: its 2D is
+    # already on the rigs' joints, so the reader's map must not move them again.
     variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps"),
                 ("participant ids, the reference's exact 2D", "ref2d"),
                 ("participant ids, the reference redrawn on the model's skeleton, its exact 2D", "rig2d"),
@@ -792,12 +772,13 @@ def main():
                 replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
                 if v == "rig2d":
                     rig = {f: rig_coco(ref[f], model_lengths) for f in fr}
-                    replace = {f: undo_detector_map(project(rig[f][0], cam)) for f in fr}
+                    replace = {f: project(rig[f][0], cam) for f in fr}
                 zoom = ZOOM_FOCAL_OVER_W * cam["size"][0] / cam["K"][0, 0] if v == "ids_zoom" else 1.0
                 folder = os.path.join(a.out, "inputs", v, names[c])
                 write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace, zoom)
             seen_by = cam if v != "ids_zoom" else dict(cam, K=cam["K"] @ np.diag([zoom, zoom, 1.0]))
-            pred, trk, cmd, error = lift(a.binary, a.model, folder, seen_by, a.out, f"{v}.{names[c]}")
+            extra = ["--keep-detector-joints"] if v == "rig2d" else []
+            pred, trk, cmd, error = lift(a.binary, a.model, folder, seen_by, a.out, f"{v}.{names[c]}", extra)
             if v == "ids_30fps":
                 back = {n: f for f, n in renumber.items()}
                 pred = {back[n]: p for n, p in pred.items() if n in back}   # frames the lifter reports for gaps are left out

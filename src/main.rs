@@ -13,6 +13,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use potr3d_core::camera::CameraOverride;
 use potr3d_core::formats::poses_tables::{table_of, write_poses as write_poses_to};
 use potr3d_core::formats::write_atomic;
+use potr3d_core::skeleton::{DetectorDefinitions, DETECTOR_TO_RIG};
 use potr3d_model::{Config, Lifter};
 use potr3d_runtime::{lift_tracks2d_file, FileLift, LiftOptions, Model, Streamed};
 use std::path::PathBuf;
@@ -232,6 +233,12 @@ struct LiftArgs {
     /// Also write the tracked 2D input (body15, with the ids used) as potr3d.tracks2d.v1.
     #[arg(long)]
     tracks_out: Option<PathBuf>,
+    /// Take a detector's COCO-17 hips and shoulders as it placed them (for a detector trained on
+    /// motion-capture joints). By default they are moved to the motion capture's joints, where
+    /// the model learnt them (README, "Input"). Not for tracks2d files: their body15 layout is
+    /// taken as it is and their coco17 layout mapped.
+    #[arg(long)]
+    keep_detector_joints: bool,
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
@@ -350,7 +357,11 @@ fn lift(a: LiftArgs) -> Result<()> {
         }
     }
     let flags = potr3d_track::input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
-    let (tracks, kind) = potr3d_track::input::read_input(&a.input, &flags, model.info().mask_threshold, a.format.map(Into::into))?;
+    let detector = potr3d_track::input::DetectorFlags {
+        definitions: if a.keep_detector_joints { DetectorDefinitions::IDENTITY } else { DETECTOR_TO_RIG },
+    };
+    let (tracks, kind) =
+        potr3d_track::input::read_input(&a.input, &flags, detector, model.info().mask_threshold, a.format.map(Into::into))?;
     if let Some(p) = &a.tracks_out {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
@@ -640,6 +651,7 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         out: out.join("demo.poses3d.json"),
         overlap: None,
         tracks_out: None,
+        keep_detector_joints: false,
         render: Some(out.join("demo.gif")),
         engine: engines::EngineFlags { engine: engines::EngineArg::Tract, threads: None, weights: None },
     })

@@ -175,6 +175,43 @@ fn openpose_persons_with_no_keypoints_are_skipped_and_both_participants_lifted()
 }
 
 #[test]
+fn a_detectors_hips_and_shoulders_are_moved_to_the_rigs_joints_unless_kept() {
+    // The reader maps COCO-17 hips and shoulders to the motion capture's joints
+    // (core::skeleton::DETECTOR_TO_RIG: hips 0.586 x as far from the mid-hip); the flag keeps them.
+    let dir = repo("tests/data/pose2sim-balancing/cam02_json");
+    let tracks = |extra: &[&str], name: &str| {
+        let t = scratch(name).join("tracks.json");
+        let mut flags = vec!["--format", "openpose-body25b", "--tracks-out", t.to_str().unwrap()];
+        flags.extend(extra);
+        let (_, poses) = lift_openpose(&dir, &flags, name);
+        (serde_json::from_slice::<serde_json::Value>(&std::fs::read(&t).unwrap()).unwrap(), poses)
+    };
+    let (mapped, mapped_poses) = tracks(&[], "detector-joints-mapped");
+    let (kept, kept_poses) = tracks(&["--keep-detector-joints"], "detector-joints-kept");
+    let kp = |t: &serde_json::Value, f: usize, j: usize| {
+        let k = &t["frames"][f]["people"][0]["keypoints"][j];
+        [k[0].as_f64().unwrap(), k[1].as_f64().unwrap()]
+    };
+    let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let mut checked = 0;
+    for f in 0..mapped["frames"].as_array().unwrap().len() {
+        if mapped["frames"][f]["people"].as_array().unwrap().is_empty() {
+            continue;
+        }
+        let ratio = dist(kp(&mapped, f, 1), kp(&mapped, f, 4)) / dist(kp(&kept, f, 1), kp(&kept, f, 4));
+        assert!((ratio - 0.586).abs() < 1e-3, "frame {f}: hip width ratio {ratio}");
+        // The pelvis, the knees and the ankles as detected; the shoulders lower.
+        for j in [0, 2, 3, 5, 6] {
+            assert!(dist(kp(&mapped, f, j), kp(&kept, f, j)) < 1e-3, "frame {f} joint {j}");
+        }
+        assert!(kp(&mapped, f, 9)[1] > kp(&kept, f, 9)[1] + 1.0, "frame {f}: the left shoulder did not move down");
+        checked += 1;
+    }
+    assert!(checked >= 90, "{checked} frames checked");
+    assert_ne!(mapped_poses["frames"], kept_poses["frames"], "the map changed nothing in 3D");
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {

@@ -7,6 +7,7 @@ use crate::track_detections;
 use potr3d_core::camera::{CameraOverride, ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
 use potr3d_core::formats::FormatError;
 use potr3d_core::formats::{self, Head, Input, Reader, Tracks2d, Tracks2dFile, Tracks2dReader, TRACKS2D_FORMAT};
+use potr3d_core::skeleton::{DetectorDefinitions, DETECTOR_TO_RIG};
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -36,6 +37,19 @@ pub struct CameraFlags {
     pub image_size: Option<ImageSize>,
     /// --focal, --camera or --fov.
     pub camera: Option<CameraOverride>,
+}
+
+/// How a detector's keypoints are read.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DetectorFlags {
+    /// The map of its COCO-17 hips and shoulders to body15's (`--keep-detector-joints`: none).
+    pub definitions: DetectorDefinitions,
+}
+
+impl Default for DetectorFlags {
+    fn default() -> Self {
+        DetectorFlags { definitions: DETECTOR_TO_RIG }
+    }
 }
 
 /// How the input was read, for the user.
@@ -68,7 +82,13 @@ pub fn is_read_whole(path: &Path) -> Result<bool> {
 
 /// Reads `path` in whichever format [`formats::detect`] finds, tracks detections that need it,
 /// and applies the camera flags; `threshold` is the model's confidence threshold.
-pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Option<Format>) -> Result<(Tracks2d, InputKind)> {
+pub fn read_input(
+    path: &Path,
+    camera: &CameraFlags,
+    detector: DetectorFlags,
+    threshold: f32,
+    format: Option<Format>,
+) -> Result<(Tracks2d, InputKind)> {
     let name = path.display().to_string();
     let (detections, title, layout_note) = if path.is_dir() {
         let layout = match format {
@@ -134,7 +154,7 @@ pub fn read_input(path: &Path, camera: &CameraFlags, threshold: f32, format: Opt
         layout: detections.layout,
         frames: tracked.frames,
     };
-    let mut tracks = Tracks2d::validate(file, &name, threshold)?;
+    let mut tracks = Tracks2d::validate_with(file, &name, threshold, detector.definitions)?;
     tracks.camera_defaulted = camera.camera.is_none();
     Ok((tracks, kind))
 }

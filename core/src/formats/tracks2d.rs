@@ -5,7 +5,7 @@ use super::error::{err, FormatError};
 use super::tracks2d_check::{check_header, span_too_long, too_many_frames, FrameChecker};
 use super::{Head, Input, Reader, MAX_FRAMES};
 use crate::camera::{ImageSize, Intrinsics};
-use crate::skeleton::{Keypoint2, Layout, BODY15};
+use crate::skeleton::{DetectorDefinitions, Keypoint2, Layout, BODY15, DETECTOR_TO_RIG};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -81,6 +81,12 @@ impl Tracks2d {
     }
 
     pub fn validate(file: Tracks2dFile, name: &str, threshold: f32) -> Result<Self, FormatError> {
+        Self::validate_with(file, name, threshold, DETECTOR_TO_RIG)
+    }
+
+    /// [`Tracks2d::validate`] with `definitions` as the map of COCO-17 hips and shoulders to
+    /// body15's (`DetectorDefinitions::IDENTITY` keeps them as the file has them).
+    pub fn validate_with(file: Tracks2dFile, name: &str, threshold: f32, definitions: DetectorDefinitions) -> Result<Self, FormatError> {
         let header = check_header(&file.format, file.image, file.camera, file.fps, name)?;
         if file.frames.len() > MAX_FRAMES {
             return Err(too_many_frames(name, file.frames.len()));
@@ -93,7 +99,7 @@ impl Tracks2d {
                 return Err(span_too_long(name, a.frame, b.frame));
             }
         }
-        let mut checker = FrameChecker::new(file.layout, threshold);
+        let mut checker = FrameChecker::with_definitions(file.layout, threshold, definitions);
         let mut frames = Vec::with_capacity(file.frames.len());
         for f in file.frames {
             frames.push(checker.check(f, name)?);

@@ -6,7 +6,7 @@ use super::error::{err, FormatError};
 use super::tracks2d::{Frame2d, TrackedFrame, TrackedPerson, Tracks2dHeader, TRACKS2D_FORMAT};
 use super::{MAX_FRAMES, MAX_PERSONS_PER_FRAME};
 use crate::camera::{ImageSize, Intrinsics};
-use crate::skeleton::{coco17_to_body15, Keypoint2, Layout};
+use crate::skeleton::{coco17_to_body15_with, DetectorDefinitions, Keypoint2, Layout, DETECTOR_TO_RIG};
 
 /// The header checks of [`Tracks2d::validate`](super::Tracks2d::validate), in its order.
 pub(super) fn check_header(
@@ -57,6 +57,8 @@ pub(super) fn span_too_long(name: &str, first: u64, last: u64) -> FormatError {
 pub(super) struct FrameChecker {
     layout: Layout,
     threshold: f32,
+    /// The map from a detector's COCO-17 joints to body15's (COCO-17 layout only).
+    definitions: DetectorDefinitions,
     /// Frames checked so far.
     pub(super) index: usize,
     previous: Option<u64>,
@@ -65,7 +67,11 @@ pub(super) struct FrameChecker {
 
 impl FrameChecker {
     pub(super) fn new(layout: Layout, threshold: f32) -> Self {
-        FrameChecker { layout, threshold, index: 0, previous: None, anyone: false }
+        Self::with_definitions(layout, threshold, DETECTOR_TO_RIG)
+    }
+
+    pub(super) fn with_definitions(layout: Layout, threshold: f32, definitions: DetectorDefinitions) -> Self {
+        FrameChecker { layout, threshold, definitions, index: 0, previous: None, anyone: false }
     }
 
     /// Checks frame `frames[self.index]` and converts it to body15.
@@ -120,7 +126,7 @@ impl FrameChecker {
                 Layout::Body15 => kps,
                 Layout::Coco17 => {
                     let arr: [Keypoint2; 17] = kps.try_into().expect("length checked above");
-                    coco17_to_body15(&arr, self.threshold).to_vec()
+                    coco17_to_body15_with(&arr, self.threshold, self.definitions).to_vec()
                 }
             };
             people.push(TrackedPerson { id: p.id, keypoints });
