@@ -393,17 +393,17 @@ def bone_lengths(X):
     return {e: np.median(np.linalg.norm(joint(X, e[1]) - joint(X, e[0]), axis=-1)) for e in TREE}
 
 
-
 def rig_coco(X, lengths):
     """A reference's COCO-17 points X (world) with its 13 compared joints redrawn on `lengths`
     (retarget), the face points moved with the mid-shoulder, and the 13 joints as scored (the
     pelvis the redrawn hips' midpoint, as the lifter's root)."""
-    T = retarget(ref13(X), lengths)
+    R = ref13(X)
+    T = retarget(R, lengths)
     T[0] = 0.5 * (T[IDX["r_hip"]] + T[IDX["l_hip"]])
     out = X[:17].copy()
     for k, c in enumerate(COCO_OF_CMP[1:], 1):
         out[c] = T[k]
-    out[:5] += joint(T, "ms") - joint(ref13(X), "ms")
+    out[:5] += joint(T, "ms") - joint(R, "ms")
     return out, T
 
 
@@ -770,7 +770,7 @@ def main():
                 fr = [f for f in complete if f % 2 == 0] if v == "ids_30fps" else complete
                 renumber = {f: f // 2 for f in fr} if v == "ids_30fps" else None
                 replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
-                if v == "rig2d":
+                if v == "rig2d":   # model_lengths: from this camera's "ids" variant, lifted before it
                     rig = {f: rig_coco(ref[f], model_lengths) for f in fr}
                     replace = {f: project(rig[f][0], cam) for f in fr}
                 zoom = ZOOM_FOCAL_OVER_W * cam["size"][0] / cam["K"][0, 0] if v == "ids_zoom" else 1.0

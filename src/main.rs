@@ -357,11 +357,9 @@ fn lift(a: LiftArgs) -> Result<()> {
         }
     }
     let flags = potr3d_track::input::CameraFlags { image_size: a.image_size, camera: camera_override(&a) };
-    let detector = potr3d_track::input::DetectorFlags {
-        definitions: if a.keep_detector_joints { DetectorDefinitions::IDENTITY } else { DETECTOR_TO_RIG },
-    };
+    let definitions = if a.keep_detector_joints { DetectorDefinitions::IDENTITY } else { DETECTOR_TO_RIG };
     let (tracks, kind) =
-        potr3d_track::input::read_input(&a.input, &flags, detector, model.info().mask_threshold, a.format.map(Into::into))?;
+        potr3d_track::input::read_input(&a.input, &flags, definitions, model.info().mask_threshold, a.format.map(Into::into))?;
     if let Some(p) = &a.tracks_out {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;

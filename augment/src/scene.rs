@@ -130,22 +130,20 @@ impl Scene {
             let donor = edits.donors.get(i).copied().flatten();
             let bend = edits.bends.get(i).copied().flatten();
             let bones = edits.bones.get(i).copied().flatten();
+            // Each frame: bones scaled, trunk bent, limbs mixed, in that order, then the flip.
             let mut frames: Vec<[V3; K]> = seq.frames[start..start + t]
                 .iter()
-                .map(|p| match bones {
-                    Some(factors) => scale_bones(p, factors),
-                    None => *p,
-                })
                 .enumerate()
-                .map(|(f, p)| match bend {
-                    Some(angle) => (f, bend_trunk(&p, angle)),
-                    None => (f, p),
+                .map(|(f, p)| {
+                    let p = bones.map_or(*p, |factors| scale_bones(p, factors));
+                    let p = bend.map_or(p, |angle| bend_trunk(&p, angle));
+                    let p = donor.map_or(p, |d| mix_limbs(&p, &seqs[d.seq].frames[d.start + f], d.limbs));
+                    if flipped {
+                        flip_pose(&p)
+                    } else {
+                        p
+                    }
                 })
-                .map(|(f, p)| match donor {
-                    Some(d) => mix_limbs(&p, &seqs[d.seq].frames[d.start + f], d.limbs),
-                    None => p,
-                })
-                .map(|p| if flipped { flip_pose(&p) } else { p })
                 .collect();
             // World (Y up) -> the motion's floor point under its mean root.
             let floor = frames.iter().flat_map(|p| ANKLES.map(|a| p[a][1])).fold(f32::INFINITY, f32::min);

@@ -123,8 +123,9 @@ pub struct Keypoint2 {
 /// triangulated; `scripts/pose_coverage.py`'s bone table) against the training rigs' medians:
 /// the detector's hips are 0.116 m from the mid-hip against the rigs' 0.068 m, and its upper
 /// arms 0.05 m longer (0.285 against 0.234 m, where the legs are no longer than the rigs'), as
-/// shoulders placed 0.05 m higher make them: a tenth of its 0.50 m mid-hip to mid-shoulder line. Checked on the other
-/// Pose2Sim trial (a child and the adult): docs/collapse.md, "Seventh session".
+/// shoulders placed 0.05 m higher make them: a tenth of its 0.50 m mid-hip to mid-shoulder
+/// line. Checked on the other Pose2Sim trial (a child and the adult): docs/collapse.md,
+/// "Seventh session".
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DetectorDefinitions {
     /// Each hip's distance from the mid-hip, times this.

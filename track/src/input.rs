@@ -7,7 +7,7 @@ use crate::track_detections;
 use potr3d_core::camera::{CameraOverride, ImageSize, Intrinsics, DEFAULT_FOCAL_PX};
 use potr3d_core::formats::FormatError;
 use potr3d_core::formats::{self, Head, Input, Reader, Tracks2d, Tracks2dFile, Tracks2dReader, TRACKS2D_FORMAT};
-use potr3d_core::skeleton::{DetectorDefinitions, DETECTOR_TO_RIG};
+use potr3d_core::skeleton::DetectorDefinitions;
 use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
@@ -39,19 +39,6 @@ pub struct CameraFlags {
     pub camera: Option<CameraOverride>,
 }
 
-/// How a detector's keypoints are read.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DetectorFlags {
-    /// The map of its COCO-17 hips and shoulders to body15's (`--keep-detector-joints`: none).
-    pub definitions: DetectorDefinitions,
-}
-
-impl Default for DetectorFlags {
-    fn default() -> Self {
-        DetectorFlags { definitions: DETECTOR_TO_RIG }
-    }
-}
-
 /// How the input was read, for the user.
 #[derive(Debug, Clone)]
 pub enum InputKind {
@@ -81,11 +68,13 @@ pub fn is_read_whole(path: &Path) -> Result<bool> {
 }
 
 /// Reads `path` in whichever format [`formats::detect`] finds, tracks detections that need it,
-/// and applies the camera flags; `threshold` is the model's confidence threshold.
+/// and applies the camera flags; `threshold` is the model's confidence threshold, `definitions`
+/// the map of a detector's COCO-17 hips and shoulders to body15's (`DETECTOR_TO_RIG`, or
+/// `DetectorDefinitions::IDENTITY` for `--keep-detector-joints`).
 pub fn read_input(
     path: &Path,
     camera: &CameraFlags,
-    detector: DetectorFlags,
+    definitions: DetectorDefinitions,
     threshold: f32,
     format: Option<Format>,
 ) -> Result<(Tracks2d, InputKind)> {
@@ -154,7 +143,7 @@ pub fn read_input(
         layout: detections.layout,
         frames: tracked.frames,
     };
-    let mut tracks = Tracks2d::validate_with(file, &name, threshold, detector.definitions)?;
+    let mut tracks = Tracks2d::validate_with(file, &name, threshold, definitions)?;
     tracks.camera_defaulted = camera.camera.is_none();
     Ok((tracks, kind))
 }
