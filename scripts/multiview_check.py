@@ -28,7 +28,8 @@ reference triangulated from the other views of the same detections.
    openpose-body25b --camera fx,fy,cx,cy --image-size WxH --out ... --tracks-out ...`, in three
    variants: `as detected` (the folder as it is: potr3d's own tracker picks the persons),
    `participant ids` (a copy holding only the associated participant, person_id 0, so the
-   tracker is bypassed) and `participant ids, 30 fps` (the same, every second frame, as potr3d
+   tracker is bypassed; `potr3d lift` applies its bone fit to this detector input, and the
+   variant `ids_own` lifts the same with `--bone-fit off`) and `participant ids, 30 fps` (the same, every second frame, as potr3d
    assumes 30 fps for OpenPose input). The inputs are undistorted copies when distortion moves a
    detection by more than 1 px. The lifted track matching the participant (its 2D within 40 px of
    the reference's reprojection) is scored per frame on the 13 joints both rigs define alike
@@ -741,12 +742,15 @@ def main():
     # engine's range holds (the camera's focal is 1.54 x the width, beyond its 0.6 to 1.3).
     # "ref2d" feeds the reference's own projection (the triangulated COCO-17 points, detections
     # where a point was not triangulated): what is left of the gap without the detector's noise.
-    # "rig2d" redraws the reference on the bone lengths the model draws (its medians on the "ids"
-    # variant of that camera), feeds that pose's exact projection and scores against it: what is
+    # "ids_own" is "ids" lifted with --bone-fit off: the lifter's own bone lengths, without the
+    # bone fit `potr3d lift` applies to a detector's input (core/src/bones.rs).
+    # "rig2d" redraws the reference on the bone lengths the lifter draws (its medians on the
+    # "ids_own" variant of that camera), feeds that pose's exact projection and scores against it: what is
     # left without the detector's noise and without its joint definitions (hips 1.7 x apart, a
     # longer torso), i.e. the pose alone. It is lifted with --keep-detector-joints: its 2D is
     # already on the rigs' joints, so the reader's map must not move them again.
-    variants = [("as detected", "as_detected"), ("participant ids", "ids"), ("participant ids, 30 fps", "ids_30fps"),
+    variants = [("as detected", "as_detected"), ("participant ids", "ids"),
+                ("participant ids, the lifter's own bone lengths (--bone-fit off)", "ids_own"), ("participant ids, 30 fps", "ids_30fps"),
                 ("participant ids, the reference's exact 2D", "ref2d"),
                 ("participant ids, the reference redrawn on the model's skeleton, its exact 2D", "rig2d"),
                 (f"participant ids, zoomed out to a focal length of {ZOOM_FOCAL_OVER_W} x width", "ids_zoom")]
@@ -770,14 +774,14 @@ def main():
                 fr = [f for f in complete if f % 2 == 0] if v == "ids_30fps" else complete
                 renumber = {f: f // 2 for f in fr} if v == "ids_30fps" else None
                 replace = {f: project(ref[f][:17], cam) for f in fr} if v == "ref2d" else None
-                if v == "rig2d":   # model_lengths: from this camera's "ids" variant, lifted before it
+                if v == "rig2d":   # model_lengths: from this camera's "ids_own" variant, lifted before it
                     rig = {f: rig_coco(ref[f], model_lengths) for f in fr}
                     replace = {f: project(rig[f][0], cam) for f in fr}
                 zoom = ZOOM_FOCAL_OVER_W * cam["size"][0] / cam["K"][0, 0] if v == "ids_zoom" else 1.0
                 folder = os.path.join(a.out, "inputs", v, names[c])
                 write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace, zoom)
             seen_by = cam if v != "ids_zoom" else dict(cam, K=cam["K"] @ np.diag([zoom, zoom, 1.0]))
-            extra = ["--keep-detector-joints"] if v == "rig2d" else []
+            extra = {"rig2d": ["--keep-detector-joints"], "ids_own": ["--bone-fit", "off"]}.get(v, [])
             pred, trk, cmd, error = lift(a.binary, a.model, folder, seen_by, a.out, f"{v}.{names[c]}", extra)
             if v == "ids_30fps":
                 back = {n: f for f, n in renumber.items()}
@@ -792,6 +796,7 @@ def main():
                 rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, fr, not undistort)
             if v == "ids":
                 rows.update(controls)
+            if v == "ids_own":
                 model_lengths = bone_lengths(np.array([P[CMP] for ps in pred.values() for P in ps.values()]))
             for k, r in rows.items():
                 pooled[v].setdefault(k, []).extend(r)
@@ -813,7 +818,9 @@ def main():
     md += ["#### Per joint, participant ids, all cameras pooled: PA error (mm, mean over frames) and depth extent", "",
            "| scored | " + " | ".join(CMP_NAMES) + " | depth extent ratio (median) |", "|---" * 15 + "|"]
     exact, rig = results["variants"]["ref2d"]["pooled"], results["variants"]["rig2d"]["pooled"]
+    own = results["variants"]["ids_own"]["pooled"]
     for name, h in [(n, head.get(k, {})) for k, n in ROWS[:2] + ROWS[6:8]] + [
+            ("model, the lifter's own bone lengths (--bone-fit off)", own.get("model", {})),
             ("model on the reference's exact 2D", exact.get("model", {})),
             ("model on the reference redrawn on its skeleton, exact 2D", rig.get("model", {})),
             ("flat baseline on the same", rig.get("flat", {}))]:

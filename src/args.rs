@@ -2,7 +2,7 @@
 //! the libraries.
 
 use clap::ValueEnum;
-use potr3d_runtime::TooManyPersons;
+use potr3d_runtime::{BoneFitUse, TooManyPersons};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ProtocolArg {
@@ -71,6 +71,27 @@ pub enum TooManyArg {
     Refuse,
     /// Keep the N_max most confident persons of each clip.
     KeepMostConfident,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum BoneFitArg {
+    /// Where the input is a detector's COCO-17 joints, moved to the rigs' for the model: each
+    /// clip's persons redrawn with the bone lengths their 2D shows, on the detector's joints.
+    Detector,
+    /// On every input, body15 files included.
+    Always,
+    /// Never: the lifter's own bone lengths.
+    Off,
+}
+
+impl From<BoneFitArg> for BoneFitUse {
+    fn from(b: BoneFitArg) -> Self {
+        match b {
+            BoneFitArg::Detector => BoneFitUse::Detector,
+            BoneFitArg::Always => BoneFitUse::Always,
+            BoneFitArg::Off => BoneFitUse::Off,
+        }
+    }
 }
 
 impl From<TooManyArg> for TooManyPersons {

@@ -297,7 +297,7 @@ fn bench_lift(b: LiftBench) -> Result<()> {
             out: &out,
             tracks_out: None,
             camera: None,
-            opts: LiftOptions { overlap: None, too_many: potr3d_runtime::TooManyPersons::Group, threads },
+            opts: LiftOptions { threads, ..LiftOptions::default() },
         };
         let mut times = vec![];
         for _ in 0..b.repeats + 1 {

@@ -5,7 +5,7 @@ mod args;
 mod bench;
 mod engines;
 
-use args::{FormatArg, InitArg, ProtocolArg, TooManyArg};
+use args::{BoneFitArg, FormatArg, InitArg, ProtocolArg, TooManyArg};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -97,6 +97,10 @@ enum Command {
         /// persons contributes, on the same clips).
         #[arg(long)]
         alone: bool,
+        /// Apply the bone fit (`potr3d lift --bone-fit always`) before scoring. Off by default:
+        /// the synthetic 2D is on the rigs' joints, where `potr3d lift` does not fit either.
+        #[arg(long)]
+        bone_fit: bool,
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -239,6 +243,10 @@ struct LiftArgs {
     /// taken as it is and their coco17 layout mapped.
     #[arg(long)]
     keep_detector_joints: bool,
+    /// When each clip's persons are redrawn with the bone lengths their 2D shows (README,
+    /// "Output").
+    #[arg(long, value_enum, default_value = "detector")]
+    bone_fit: BoneFitArg,
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
@@ -285,8 +293,9 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
-        Command::Eval { model, data, train_data, protocol, clips, views, seed, alone, out, engine } => {
-            eval(model, data, train_data, protocol.into(), potr3d_eval::EvalOptions { clips, seed, views, alone }, out, engine)
+        Command::Eval { model, data, train_data, protocol, clips, views, seed, alone, bone_fit, out, engine } => {
+            let bone_fit = bone_fit.then_some(potr3d_core::bones::BONE_FIT);
+            eval(model, data, train_data, protocol.into(), potr3d_eval::EvalOptions { clips, seed, views, alone, bone_fit }, out, engine)
         }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),
@@ -364,7 +373,6 @@ fn lift(a: LiftArgs) -> Result<()> {
         let json = serde_json::to_vec(&tracks.to_file())?;
         write_atomic(p, &json).with_context(|| format!("{}: cannot write", p.display()))?;
     }
-    let too_many = a.too_many.into();
     if let potr3d_track::input::InputKind::Detections {
         title,
         detections,
@@ -392,7 +400,7 @@ fn lift(a: LiftArgs) -> Result<()> {
         .with_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} clips {elapsed} ETA {eta}").expect("template"));
     bar.set_message("lifting");
     let poses = model
-        .lift(&tracks, &LiftOptions { overlap: a.overlap, too_many, threads: a.engine.threads() }, &mut |done, total| {
+        .lift(&tracks, &lift_options(&a), &mut |done, total| {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
         })
@@ -442,16 +450,16 @@ fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<Came
     println!("camera: fx {:.1}, fy {:.1}, cx {:.1}, cy {:.1} px ({from})", k.fx, k.fy, k.cx, k.cy);
 }
 
+/// The lift's options from `potr3d lift`'s flags.
+fn lift_options(a: &LiftArgs) -> LiftOptions {
+    LiftOptions { overlap: a.overlap, too_many: a.too_many.into(), threads: a.engine.threads(), bone_fit: a.bone_fit.into() }
+}
+
 /// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a
 /// spinner.
 fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
-    let job = FileLift {
-        input: &a.input,
-        out: &a.out,
-        tracks_out: a.tracks_out.as_deref(),
-        camera: camera_override(a),
-        opts: LiftOptions { overlap: a.overlap, too_many: a.too_many.into(), threads: a.engine.threads() },
-    };
+    let job =
+        FileLift { input: &a.input, out: &a.out, tracks_out: a.tracks_out.as_deref(), camera: camera_override(a), opts: lift_options(a) };
     let bar =
         ProgressBar::new_spinner().with_style(ProgressStyle::with_template("{spinner} lifting: {pos} frames {elapsed}").expect("template"));
     let done = lift_tracks2d_file(model, &job, &mut || bar.inc(1));
@@ -650,6 +658,7 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         overlap: None,
         tracks_out: None,
         keep_detector_joints: false,
+        bone_fit: BoneFitArg::Detector,
         render: Some(out.join("demo.gif")),
         engine: engines::EngineFlags { engine: engines::EngineArg::Tract, threads: None, weights: None },
     })

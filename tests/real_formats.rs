@@ -212,6 +212,37 @@ fn a_detectors_hips_and_shoulders_are_moved_to_the_rigs_joints_unless_kept() {
 }
 
 #[test]
+fn the_bone_fit_gives_the_3d_the_detectors_hip_width_unless_turned_off() {
+    // With the bone fit (the default, core::bones) each bone takes the length the 2D shows, read
+    // on the detector's own joints (the reader's map undone), so the 3D hips come out about as
+    // far apart as the detector put them; --bone-fit off keeps the lifter's rig-width hips.
+    let dir = repo("tests/data/pose2sim-balancing/cam02_json");
+    let cam = ["--format", "openpose-body25b", "--camera", "1673.730,1673.797,534.495,963.226"];
+    let (_, fitted) = lift_openpose(&dir, &cam, "bone-fit-on");
+    let (_, own) = lift_openpose(&dir, &[&cam[..], &["--bone-fit", "off"]].concat(), "bone-fit-off");
+    let joint = |p: &serde_json::Value, f: usize, j: usize| -> [f64; 3] {
+        let v = &p["frames"][f]["people"][0]["joints"][j];
+        [v[0].as_f64().unwrap(), v[1].as_f64().unwrap(), v[2].as_f64().unwrap()]
+    };
+    let dist = |a: [f64; 3], b: [f64; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    let mut ratios = vec![];
+    for f in 0..fitted["frames"].as_array().unwrap().len() {
+        if fitted["frames"][f]["people"].as_array().unwrap().is_empty() {
+            continue;
+        }
+        // The root is the lifter's either way.
+        assert!(dist(joint(&fitted, f, 0), joint(&own, f, 0)) < 1e-5, "frame {f}: the fit moved the root");
+        ratios.push(dist(joint(&fitted, f, 1), joint(&fitted, f, 4)) / dist(joint(&own, f, 1), joint(&own, f, 4)));
+    }
+    assert!(ratios.len() >= 90, "{} frames", ratios.len());
+    ratios.sort_by(f64::total_cmp);
+    let median = ratios[ratios.len() / 2];
+    // The detector's hips are 1.7 x the rigs' apart (DETECTOR_TO_RIG); the lifter's output
+    // without the fit is the control, at a ratio of 1 by construction.
+    assert!(median > 1.4 && median < 2.5, "hip width with the fit over without: median {median}");
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {

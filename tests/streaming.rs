@@ -14,7 +14,7 @@ use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_
 use potr3d_core::formats::{Frame3d, Person3d, Poses3dFile, Tracks2d, Tracks2dFile};
 use potr3d_core::synthetic::{pacing_scene, walking_scene};
 use potr3d_model::{Config, Lifter};
-use potr3d_runtime::{LiftOptions, Model, RuntimeError, TooManyPersons};
+use potr3d_runtime::{BoneFitUse, LiftOptions, Model, RuntimeError, TooManyPersons};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -59,7 +59,11 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
         }
         if clip.n > 0 {
             let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
-            let joints = model.run(&batch)?.joints_cam;
+            let mut joints = model.run(&batch)?.joints_cam;
+            // The bone fit, added to the lift after streaming came: on each clip's output.
+            if let Some(fit) = &opts.bone_fit.fit_for(&tracks.header()) {
+                potr3d_core::bones::fit_batch(fit, &batch, &mut joints, thr, tracks.definitions);
+            }
             for tt in 0..clip.t {
                 let ti = w.start + tt;
                 let Some(fi) = timeline.slots[ti] else { continue };
@@ -237,6 +241,11 @@ fn long_with_gaps_and_persons_entering_and_leaving() {
     }
     let (long, _) = pacing_scene(200, 3, 1.5, 3);
     check(default_model(), &long, &LiftOptions::default(), "200 frames, T_max 27");
+    // The bone fit runs on each clip before the seams are blended, streamed or not; it must
+    // change the output (its control: the default, which leaves body15 input unfitted).
+    let fitted = check(default_model(), &long, &LiftOptions { bone_fit: BoneFitUse::Always, ..Default::default() }, "bone fit");
+    let plain = check(default_model(), &long, &LiftOptions::default(), "no bone fit");
+    assert_ne!(fitted, plain, "the bone fit changed nothing");
 }
 
 #[test]

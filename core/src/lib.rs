@@ -6,6 +6,7 @@
 //! and it depends on neither, so the runtime never links candle.
 
 pub mod batch;
+pub mod bones;
 pub mod camera;
 pub mod clip;
 pub mod contract;

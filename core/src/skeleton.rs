@@ -140,6 +140,33 @@ pub const DETECTOR_TO_RIG: DetectorDefinitions = DetectorDefinitions { hip_scale
 impl DetectorDefinitions {
     /// No change.
     pub const IDENTITY: DetectorDefinitions = DetectorDefinitions { hip_scale: 1.0, shoulder_drop: 0.0 };
+
+    /// Undoes this map on one person's body15 keypoints `b` that [`coco17_to_body15_with`] made
+    /// with it at `threshold`: the hips and shoulders go back where the detector put them. The
+    /// map's conditions are read back from the keypoints (the pelvis carries the weaker hip's
+    /// score, the thorax the weaker shoulder's). Anything but 15 keypoints is left as it is.
+    pub fn undo(&self, b: &mut [Keypoint2], threshold: f32) {
+        use body15::{L_HIP, L_SHOULDER, PELVIS, R_HIP, R_SHOULDER, THORAX};
+        if b.len() != BODY15.len() || *self == Self::IDENTITY || self.hip_scale <= 0.0 || self.shoulder_drop >= 1.0 {
+            return;
+        }
+        let hips = b[PELVIS];
+        if hips.score < threshold {
+            return;
+        }
+        for j in [L_HIP, R_HIP] {
+            (b[j].x, b[j].y) = (hips.x + (b[j].x - hips.x) / self.hip_scale, hips.y + (b[j].y - hips.y) / self.hip_scale);
+        }
+        let moved = b[THORAX];
+        if moved.score >= threshold {
+            // The map took the mid-shoulder m to m + d (hips - m); so m = (moved - d hips) / (1 - d).
+            let d = self.shoulder_drop;
+            let (dx, dy) = ((moved.x - d * hips.x) / (1.0 - d) - moved.x, (moved.y - d * hips.y) / (1.0 - d) - moved.y);
+            for j in [L_SHOULDER, R_SHOULDER, THORAX] {
+                (b[j].x, b[j].y) = (b[j].x + dx, b[j].y + dy);
+            }
+        }
+    }
 }
 
 /// Maps one person's COCO-17 keypoints to body15, with the detector's hips and shoulders moved
@@ -198,6 +225,25 @@ pub fn coco17_to_body15_with(coco: &[Keypoint2; 17], threshold: f32, defs: Detec
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn undoing_the_map_gives_back_the_detectors_joints() {
+        let mut coco = standing();
+        coco[0] = Keypoint2 { x: 510.0, y: 40.0, score: 0.9 };
+        let detector = coco17_to_body15_with(&coco, 0.3, DetectorDefinitions::IDENTITY);
+        let mut mapped = coco17_to_body15_with(&coco, 0.3, DETECTOR_TO_RIG);
+        assert!((mapped[1].x - detector[1].x).abs() > 1.0, "the map moves the hips");
+        DETECTOR_TO_RIG.undo(&mut mapped, 0.3);
+        for (j, (a, b)) in mapped.iter().zip(&detector).enumerate() {
+            assert!((a.x - b.x).abs() < 1e-3 && (a.y - b.y).abs() < 1e-3 && a.score == b.score, "joint {j}: {a:?} against {b:?}");
+        }
+        // A hip under the threshold: the map left the joints alone, and so does the undo.
+        coco[12].score = 0.1;
+        let mut unmapped = coco17_to_body15_with(&coco, 0.3, DETECTOR_TO_RIG);
+        let before = unmapped;
+        DETECTOR_TO_RIG.undo(&mut unmapped, 0.3);
+        assert_eq!(unmapped, before);
+    }
 
     #[test]
     fn body15_tree_is_well_formed() {

@@ -13,8 +13,10 @@ use crate::{EvalError, Result};
 use potr3d_augment::dataset::{load_for_evaluation, load_motions, split_motions, VAL_FRACTION};
 use potr3d_augment::{occlusion, AugmentConfig, Clip, Generator, Visibility, K};
 use potr3d_core::batch::InputBatch;
+use potr3d_core::bones::{fit_batch, BoneFit};
 use potr3d_core::metrics::{accumulate, MetricSums, Metrics};
 use potr3d_core::rng::Rng;
+use potr3d_core::skeleton::DetectorDefinitions;
 use std::path::{Path, PathBuf};
 
 /// Where the evaluation clips come from.
@@ -184,6 +186,8 @@ pub struct EvalReport {
     pub model: String,
     /// Each person lifted alone (`EvalOptions::alone`).
     pub alone: bool,
+    /// The bone fit applied to the model's output (`EvalOptions::bone_fit`).
+    pub bone_fit: bool,
     pub clips: usize,
     pub all: Metrics,
     pub occluded: Metrics,
@@ -261,10 +265,13 @@ pub struct EvalOptions {
     /// Lift each person alone, the others cut out of the input: what attention across persons
     /// (IPST) contributes, measured on the same clips. The baselines do not change.
     pub alone: bool,
+    /// The bone fit `potr3d lift` applies (`potr3d_core::bones`), on each clip's own 2D;
+    /// `None`: the lifter's own bone lengths. The baselines do not change.
+    pub bone_fit: Option<BoneFit>,
 }
 
 pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: Protocol, opts: &EvalOptions) -> Result<EvalReport> {
-    let EvalOptions { clips: clips_n, seed, views, alone } = *opts;
+    let EvalOptions { clips: clips_n, seed, views, alone, bone_fit } = *opts;
     let (t_max, n_max, threshold) = model.limits();
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
@@ -282,7 +289,14 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
     let (mut flat_s, mut mean_s, mut lin_s) = (MetricSums::default(), MetricSums::default(), MetricSums::default());
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
-        let run = |b: &InputBatch| model.run(b).map_err(|e| EvalError::context(format!("clip {}", c.index), e));
+        let run = |b: &InputBatch| {
+            let mut joints = model.run(b).map_err(|e| EvalError::context(format!("clip {}", c.index), e))?;
+            if let Some(fit) = &bone_fit {
+                // Synthetic 2D is drawn on the rigs' joints: nothing to undo.
+                fit_batch(fit, b, &mut joints, threshold, DetectorDefinitions::IDENTITY);
+            }
+            Ok(joints)
+        };
         // Predictions as [T, N, K, 3] (together) or one [T, 1, K, 3] per person (alone).
         let preds =
             if alone { (0..c.persons).map(|n| run(&person_batch(c, n))).collect::<Result<Vec<_>>>()? } else { vec![run(&clip_batch(c))?] };
@@ -322,6 +336,7 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
         protocol: protocol.name().into(),
         model: model.label(),
         alone,
+        bone_fit: bone_fit.is_some(),
         clips: clips.len(),
         all: all.summary(),
         occluded: occ.summary(),
@@ -352,7 +367,12 @@ pub fn markdown(r: &EvalReport) -> String {
         r.protocol,
         r.clips,
         r.model,
-        if r.alone { ", each person lifted alone" } else { "" },
+        match (r.alone, r.bone_fit) {
+            (true, true) => ", each person lifted alone, bone fit",
+            (true, false) => ", each person lifted alone, the lifter's own bone lengths",
+            (false, true) => ", bone fit",
+            (false, false) => ", the lifter's own bone lengths",
+        },
         row("model, all joints", &r.all),
         row("model, occluded joints", &r.occluded),
         row("baseline: flat skeleton", &b.flat),

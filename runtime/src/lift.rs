@@ -8,6 +8,7 @@
 
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
+use potr3d_core::bones::{fit_batch, BoneFit, BONE_FIT};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::clip::{
     blend_weight, check_clip_size, group_nearby, has_valid_keypoint, person_centres, plan_clips, ClipPlanner, ClipWindow, DenseClip,
@@ -17,6 +18,7 @@ use potr3d_core::formats::{
     CameraRecord, Frame3d, ModelRecord, Person3d, Poses3dFile, TrackedFrame, Tracks2d, Tracks2dHeader, MAX_FRAMES, POSES3D_AXES,
     POSES3D_FORMAT, POSES3D_UNITS,
 };
+use potr3d_core::skeleton::DetectorDefinitions;
 use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Default)]
@@ -29,6 +31,36 @@ pub struct LiftOptions {
     /// a time on the calling thread. The output is the same bit for bit: the clips are blended
     /// in the same order whatever the thread count.
     pub threads: usize,
+    /// When each clip's persons are redrawn with the bone lengths their 2D shows
+    /// (`potr3d_core::bones`).
+    pub bone_fit: BoneFitUse,
+}
+
+/// When the lift applies the bone fit ([`BONE_FIT`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum BoneFitUse {
+    /// Where the reader moved a detector's COCO-17 hips and shoulders to the rigs' joints (the
+    /// header's `definitions` are not the identity): there the lifter's skeleton, the rigs', is
+    /// not the detector's, and the fit reads the detector's own from the 2D (the map undone).
+    /// 2D already on the rigs' joints (body15 files, `--keep-detector-joints`) keeps the
+    /// lifter's lengths, which read it better (docs/collapse.md, "Eighth session").
+    #[default]
+    Detector,
+    /// Every input.
+    Always,
+    /// Never: the lifter's own bone lengths.
+    Off,
+}
+
+impl BoneFitUse {
+    /// The fit for a video with `header`, if any.
+    pub fn fit_for(self, header: &Tracks2dHeader) -> Option<BoneFit> {
+        match self {
+            BoneFitUse::Always => Some(BONE_FIT),
+            BoneFitUse::Detector if header.definitions != DetectorDefinitions::IDENTITY => Some(BONE_FIT),
+            _ => None,
+        }
+    }
 }
 
 /// The rule for clips with more persons than the model takes.
@@ -79,6 +111,8 @@ pub struct LiftStream<'m> {
     /// Windows confirmed but not run yet: they run together once `threads` of them are in.
     pending: Vec<ClipWindow>,
     threads: usize,
+    bone_fit: Option<BoneFit>,
+    definitions: DetectorDefinitions,
     clips: usize,
     failed: bool,
 }
@@ -105,6 +139,8 @@ impl Model {
             slots: VecDeque::new(),
             pending: Vec::new(),
             threads: opts.threads.max(1),
+            bone_fit: opts.bone_fit.fit_for(header),
+            definitions: header.definitions,
             clips: 0,
             failed: false,
         })
@@ -274,7 +310,17 @@ impl<'m> LiftStream<'m> {
         }
         let model = self.model;
         let (camera, image) = (self.camera, self.image);
-        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&InputBatch::from_clip(clip, &camera, image)).map(|o| o.joints_cam);
+        let (fit, definitions, thr) = (self.bone_fit, self.definitions, model.info.mask_threshold);
+        let run = |(_, clip): &(ClipWindow, DenseClip)| {
+            let batch = InputBatch::from_clip(clip, &camera, image);
+            model.run(&batch).map(|o| {
+                let mut joints = o.joints_cam;
+                if let Some(fit) = &fit {
+                    fit_batch(fit, &batch, &mut joints, thr, definitions);
+                }
+                joints
+            })
+        };
         let outputs: Vec<ClipResult> = if self.threads <= 1 || jobs.len() <= 1 {
             jobs.iter().map(run).collect()
         } else {

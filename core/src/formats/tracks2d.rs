@@ -44,6 +44,10 @@ pub struct Tracks2d {
     /// True when the file gave no camera and `Intrinsics::default_for` was used.
     pub camera_defaulted: bool,
     pub fps: f32,
+    /// The map the reader applied to a detector's COCO-17 hips and shoulders
+    /// (`DetectorDefinitions::IDENTITY` for keypoints taken as the file has them, as body15
+    /// files are): the bone fit undoes it where it reads the 2D (`potr3d_core::bones`).
+    pub definitions: DetectorDefinitions,
     /// Frames in increasing frame order.
     pub frames: Vec<TrackedFrame>,
 }
@@ -105,13 +109,20 @@ impl Tracks2d {
             frames.push(checker.check(f, name)?);
         }
         checker.check_end(name)?;
-        let Tracks2dHeader { image, camera, camera_defaulted, fps } = header;
-        Ok(Tracks2d { image, camera, camera_defaulted, fps, frames })
+        let Tracks2dHeader { image, camera, camera_defaulted, fps, .. } = header;
+        let definitions = applied_definitions(file.layout, definitions);
+        Ok(Tracks2d { image, camera, camera_defaulted, fps, definitions, frames })
     }
 
     /// Everything but the frames.
     pub fn header(&self) -> Tracks2dHeader {
-        Tracks2dHeader { image: self.image, camera: self.camera, camera_defaulted: self.camera_defaulted, fps: self.fps }
+        Tracks2dHeader {
+            image: self.image,
+            camera: self.camera,
+            camera_defaulted: self.camera_defaulted,
+            fps: self.fps,
+            definitions: self.definitions,
+        }
     }
 
     pub fn joint_count(&self) -> usize {
@@ -150,6 +161,17 @@ pub struct Tracks2dHeader {
     /// True when the file gave no camera and `Intrinsics::default_for` was used.
     pub camera_defaulted: bool,
     pub fps: f32,
+    /// The map applied to the frames' hips and shoulders ([`Tracks2d::definitions`]).
+    pub definitions: DetectorDefinitions,
+}
+
+/// The map a file of `layout` gets when read with `definitions`: COCO-17 keypoints are mapped,
+/// body15 ones taken as they are.
+pub(super) fn applied_definitions(layout: Layout, definitions: DetectorDefinitions) -> DetectorDefinitions {
+    match layout {
+        Layout::Coco17 => definitions,
+        Layout::Body15 => DetectorDefinitions::IDENTITY,
+    }
 }
 
 /// The [`Reader`] of `potr3d.tracks2d.v1` files. It is also what [`super::detect`] falls back

@@ -41,7 +41,7 @@ pub(super) fn check_header(
     if !(fps.is_finite() && fps > 0.0) {
         return Err(err(name, "fps", format!("must be a positive number, found {fps}")));
     }
-    Ok(Tracks2dHeader { image, camera, camera_defaulted, fps })
+    Ok(Tracks2dHeader { image, camera, camera_defaulted, fps, definitions: DetectorDefinitions::IDENTITY })
 }
 
 pub(super) fn too_many_frames(name: &str, count: usize) -> FormatError {

@@ -2,12 +2,12 @@
 //! by field, collect the header, and deserialize, check and hand on one frame of "frames" at a
 //! time. They accept exactly the JSON the derived `Tracks2dFile` accepts.
 
-use super::tracks2d::{Frame2d, Tracks2dHeader};
+use super::tracks2d::{applied_definitions, Frame2d, Tracks2dHeader};
 use super::tracks2d_check::{check_header, span_too_long, too_many_frames, FrameChecker};
 use super::tracks2d_stream::{StreamError, Tracks2dSink};
 use super::MAX_FRAMES;
 use crate::camera::{ImageSize, Intrinsics};
-use crate::skeleton::Layout;
+use crate::skeleton::{Layout, DETECTOR_TO_RIG};
 use serde::Deserialize;
 
 /// What the visitors have read so far, and why they stopped.
@@ -61,7 +61,7 @@ impl<'a, S: Tracks2dSink> StreamState<'a, S> {
         if let Some((field, _)) = missing.iter().find(|m| m.1) {
             return Err(StreamError::Unstreamable(format!("\"frames\" comes before \"{field}\"")));
         }
-        let header = check_header(
+        let mut header = check_header(
             self.format.as_deref().unwrap_or_default(),
             self.image.expect("checked"),
             self.camera.flatten(),
@@ -69,6 +69,7 @@ impl<'a, S: Tracks2dSink> StreamState<'a, S> {
             self.name,
         )
         .map_err(StreamError::Format)?;
+        header.definitions = applied_definitions(self.layout.expect("checked"), DETECTOR_TO_RIG);
         self.header = Some(header);
         self.checker = Some(FrameChecker::new(self.layout.expect("checked"), self.threshold));
         if let Err(e) = self.sink.header(&header) {
