@@ -96,6 +96,12 @@ fn the_thread_count_never_changes_the_output() {
             let (_, many) = lift(&input, &model, &dir.join("many.json"), &["--threads", t]);
             assert!(one == many, "{}: --threads {t} changed the output", input.display());
         }
+        // The bone fit runs in clip order whatever the thread count (each clip sees the
+        // evidence of the clips before it).
+        let (_, fit_one) = lift(&input, &model, &dir.join("fit-one.json"), &["--threads", "1", "--bone-fit", "always"]);
+        let (_, fit_many) = lift(&input, &model, &dir.join("fit-many.json"), &["--threads", "3", "--bone-fit", "always"]);
+        assert!(fit_one == fit_many, "{}: --threads 3 changed the fitted output", input.display());
+        assert!(fit_one != one, "{}: the bone fit changed nothing", input.display());
         // Negative control: the comparison sees a change (another overlap).
         let (_, other) = lift(&input, &model, &dir.join("other.json"), &["--threads", "3", "--overlap", "3"]);
         assert!(one != other);

@@ -31,6 +31,7 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
     let timeline = Timeline::new(&tracks.frames).map_err(RuntimeError::Input)?;
     let windows = plan_clips(timeline.slots.len(), t_max, overlap);
     let mut acc: HashMap<(usize, i64), (Vec<f32>, f32)> = HashMap::new();
+    let mut evidence = potr3d_core::bones::BoneEvidence::default();
     for &w in &windows {
         let ids = DenseClip::slot_ids(&tracks.frames, &timeline, w, thr, &|_| true);
         if ids.len() > info.n_max && opts.too_many == TooManyPersons::Refuse {
@@ -60,9 +61,10 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
         if clip.n > 0 {
             let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
             let mut joints = model.run(&batch)?.joints_cam;
-            // The bone fit, added to the lift after streaming came: on each clip's output.
+            // The bone fit, added to the lift after streaming came: on each clip's output, in
+            // clip order, with the evidence of the clips before.
             if let Some(fit) = &opts.bone_fit.fit_for(&tracks.header()) {
-                potr3d_core::bones::fit_batch(fit, &batch, &mut joints, thr, tracks.definitions);
+                evidence.fit_clip(fit, &batch, &clip.ids, w.start, &mut joints, thr, tracks.definitions);
             }
             for tt in 0..clip.t {
                 let ti = w.start + tt;

@@ -8,7 +8,7 @@
 
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
-use potr3d_core::bones::{fit_batch, BoneFit, BONE_FIT};
+use potr3d_core::bones::{BoneEvidence, BoneFit, BONE_FIT};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::clip::{
     blend_weight, check_clip_size, group_nearby, has_valid_keypoint, person_centres, plan_clips, ClipPlanner, ClipWindow, DenseClip,
@@ -113,6 +113,8 @@ pub struct LiftStream<'m> {
     threads: usize,
     bone_fit: Option<BoneFit>,
     definitions: DetectorDefinitions,
+    /// What the clips run so far showed of each person's bones.
+    evidence: BoneEvidence,
     clips: usize,
     failed: bool,
 }
@@ -141,6 +143,7 @@ impl Model {
             threads: opts.threads.max(1),
             bone_fit: opts.bone_fit.fit_for(header),
             definitions: header.definitions,
+            evidence: BoneEvidence::default(),
             clips: 0,
             failed: false,
         })
@@ -310,17 +313,7 @@ impl<'m> LiftStream<'m> {
         }
         let model = self.model;
         let (camera, image) = (self.camera, self.image);
-        let (fit, definitions, thr) = (self.bone_fit, self.definitions, model.info.mask_threshold);
-        let run = |(_, clip): &(ClipWindow, DenseClip)| {
-            let batch = InputBatch::from_clip(clip, &camera, image);
-            model.run(&batch).map(|o| {
-                let mut joints = o.joints_cam;
-                if let Some(fit) = &fit {
-                    fit_batch(fit, &batch, &mut joints, thr, definitions);
-                }
-                joints
-            })
-        };
+        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&InputBatch::from_clip(clip, &camera, image)).map(|o| o.joints_cam);
         let outputs: Vec<ClipResult> = if self.threads <= 1 || jobs.len() <= 1 {
             jobs.iter().map(run).collect()
         } else {
@@ -343,8 +336,16 @@ impl<'m> LiftStream<'m> {
                 })
                 .collect()
         };
+        let thr = model.info.mask_threshold;
         for ((w, clip), joints) in jobs.iter().zip(outputs) {
-            self.accumulate(*w, clip, &joints?);
+            let mut joints = joints?;
+            // In clip order, whatever the thread count: each fit sees the evidence of the clips
+            // before it.
+            if let Some(fit) = &self.bone_fit {
+                let batch = InputBatch::from_clip(clip, &camera, image);
+                self.evidence.fit_clip(fit, &batch, &clip.ids, w.start, &mut joints, thr, self.definitions);
+            }
+            self.accumulate(*w, clip, &joints);
         }
         self.clips += windows.len();
         Ok(())
