@@ -243,6 +243,53 @@ fn the_bone_fit_gives_the_3d_the_detectors_hip_width_unless_turned_off() {
 }
 
 #[test]
+fn a_coco17_tracks2d_file_gets_the_bone_fit_and_a_body15_one_does_not() {
+    // The bone fit's default (`--bone-fit detector`) fits where the reader mapped a detector's
+    // joints: a coco17 tracks2d file (here the Pose2Sim camera 2 detections: BODY_25B's first 17
+    // points are COCO-17's, each person numbered by its place in the file) is fitted; the body15
+    // tracks it becomes (`--tracks-out`) are not, unless `--bone-fit always`.
+    let dir = repo("tests/data/pose2sim-balancing/cam02_json");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let frames: Vec<serde_json::Value> = files
+        .iter()
+        .enumerate()
+        .map(|(f, path)| {
+            let op: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+            let people: Vec<serde_json::Value> = op["people"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .enumerate()
+                .map(|(id, p)| {
+                    let k: Vec<f64> = p["pose_keypoints_2d"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+                    serde_json::json!({"id": id, "keypoints": k[..51].chunks(3).collect::<Vec<_>>()})
+                })
+                .collect();
+            serde_json::json!({"frame": f, "people": people})
+        })
+        .collect();
+    let d = scratch("bone-fit-layouts");
+    let coco = d.join("coco17.tracks2d.json");
+    let file = serde_json::json!({"format": "potr3d.tracks2d.v1", "image": {"width": 1088.0, "height": 1920.0},
+        "camera": {"fx": 1673.73, "fy": 1673.797, "cx": 534.495, "cy": 963.226}, "layout": "coco17", "frames": frames});
+    std::fs::write(&coco, serde_json::to_vec(&file).unwrap()).unwrap();
+    let lift = |input: &Path, name: &str, extra: &[&str]| -> serde_json::Value {
+        let out = d.join(format!("{name}.json"));
+        let mut args = vec!["lift", input.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        ok(&potr3d(&args));
+        serde_json::from_slice::<serde_json::Value>(&std::fs::read(&out).unwrap()).unwrap()["frames"].clone()
+    };
+    let body15 = d.join("body15.tracks2d.json");
+    let fitted = lift(&coco, "coco-default", &["--tracks-out", body15.to_str().unwrap()]);
+    assert_ne!(fitted, lift(&coco, "coco-off", &["--bone-fit", "off"]), "a coco17 file was not fitted by default");
+    let plain = lift(&body15, "body15-default", &[]);
+    assert_eq!(plain, lift(&body15, "body15-off", &["--bone-fit", "off"]), "a body15 file was fitted by default");
+    assert_ne!(plain, lift(&body15, "body15-always", &["--bone-fit", "always"]), "--bone-fit always did not fit a body15 file");
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {
