@@ -2,7 +2,7 @@
 //! the libraries.
 
 use clap::ValueEnum;
-use potr3d_runtime::{BoneFitUse, TooManyPersons};
+use potr3d_runtime::{BoneFitUse, LensUse, TooManyPersons};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ProtocolArg {
@@ -82,6 +82,24 @@ pub enum BoneFitArg {
     Always,
     /// Never: the lifter's own bone lengths.
     Off,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum LensArg {
+    /// A camera outside the focal lengths the model was trained on is shown to it as the same
+    /// rays through the nearest focal length inside them.
+    TrainingRange,
+    /// The camera as given.
+    AsGiven,
+}
+
+impl From<LensArg> for LensUse {
+    fn from(l: LensArg) -> Self {
+        match l {
+            LensArg::TrainingRange => LensUse::TrainingRange,
+            LensArg::AsGiven => LensUse::AsGiven,
+        }
+    }
 }
 
 impl From<BoneFitArg> for BoneFitUse {

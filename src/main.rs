@@ -5,7 +5,7 @@ mod args;
 mod bench;
 mod engines;
 
-use args::{BoneFitArg, FormatArg, InitArg, ProtocolArg, TooManyArg};
+use args::{BoneFitArg, FormatArg, InitArg, LensArg, ProtocolArg, TooManyArg};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -247,6 +247,10 @@ struct LiftArgs {
     /// "Output").
     #[arg(long, value_enum, default_value = "detector")]
     bone_fit: BoneFitArg,
+    /// How a camera whose focal length lies outside the range the model was trained on (its
+    /// metadata says which) is shown to it (README, "Output").
+    #[arg(long, value_enum, default_value = "training-range")]
+    lens: LensArg,
     /// Also draw the result: an animated .gif, or a folder of PNGs for any other path.
     #[arg(long)]
     render: Option<PathBuf>,
@@ -419,6 +423,7 @@ fn lift(a: LiftArgs) -> Result<()> {
         println!("rendered {n} frames to {}", r.display());
     }
     print_camera(&tracks.camera, tracks.camera_defaulted, camera_override(&a));
+    print_lens(model.info(), &tracks.camera, tracks.image, a.lens);
     Ok(())
 }
 
@@ -437,6 +442,19 @@ fn camera_override(a: &LiftArgs) -> Option<CameraOverride> {
     a.focal.map(CameraOverride::Focal).or(a.camera.map(CameraOverride::Intrinsics)).or(a.fov.map(CameraOverride::HorizontalFov))
 }
 
+/// Says when the camera was shown to the model through another lens (`--lens`).
+fn print_lens(info: &potr3d_runtime::ModelInfo, k: &potr3d_core::Intrinsics, image: potr3d_core::ImageSize, lens: LensArg) {
+    let zoom = potr3d_runtime::LensUse::from(lens).zoom(k, image, info.focal_over_width);
+    if let (Some([lo, hi]), true) = (info.focal_over_width, zoom != 1.0) {
+        let r = k.fx / image.width;
+        println!(
+            "note: the camera's focal length is {r:.2} x the image width, outside the {lo:.2} to {hi:.2} the model was trained on: \
+             the model saw the same rays through {:.2} x (--lens as-given keeps the camera as it is)",
+            r * zoom
+        );
+    }
+}
+
 /// Says which camera the poses were lifted with, and where it came from.
 fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<CameraOverride>) {
     let from = match (defaulted, given) {
@@ -452,7 +470,13 @@ fn print_camera(k: &potr3d_core::Intrinsics, defaulted: bool, given: Option<Came
 
 /// The lift's options from `potr3d lift`'s flags.
 fn lift_options(a: &LiftArgs) -> LiftOptions {
-    LiftOptions { overlap: a.overlap, too_many: a.too_many.into(), threads: a.engine.threads(), bone_fit: a.bone_fit.into() }
+    LiftOptions {
+        overlap: a.overlap,
+        too_many: a.too_many.into(),
+        threads: a.engine.threads(),
+        bone_fit: a.bone_fit.into(),
+        lens: a.lens.into(),
+    }
 }
 
 /// `potr3d lift` of a tracks2d file in one pass (`potr3d_runtime::lift_tracks2d_file`), with a
@@ -469,6 +493,7 @@ fn lift_streaming(a: &LiftArgs, model: &Model) -> Result<Streamed> {
         println!("wrote {} ({} frames, {} person-frames, model {})", a.out.display(), s.frames, s.person_frames, model.info().name);
         println!("person-frames: {} in the input (with a keypoint above the threshold), {} lifted", s.person_frames_in, s.person_frames);
         print_camera(&s.camera, s.camera_defaulted, camera_override(a));
+        print_lens(model.info(), &s.camera, s.image, a.lens);
     }
     Ok(done)
 }
@@ -659,6 +684,7 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         tracks_out: None,
         keep_detector_joints: false,
         bone_fit: BoneFitArg::Detector,
+        lens: LensArg::TrainingRange,
         render: Some(out.join("demo.gif")),
         engine: engines::EngineFlags { engine: engines::EngineArg::Tract, threads: None, weights: None },
     })

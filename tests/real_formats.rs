@@ -290,6 +290,54 @@ fn a_coco17_tracks2d_file_gets_the_bone_fit_and_a_body15_one_does_not() {
 }
 
 #[test]
+fn a_long_lens_is_shown_to_the_model_as_the_same_rays_through_the_longest_it_was_trained_on() {
+    // The shipped model was trained on focal lengths of 0.6 to 1.3 x the width (its metadata).
+    // The demo's 2D seen through a 2.0 x width lens is lifted as the same rays through a 1.3 x
+    // width one: the same as lifting, as given, that view's 2D (zoomed about the principal
+    // point) with that camera. Its control: the long lens as given lifts differently.
+    let d = scratch("lens");
+    let demo: serde_json::Value = serde_json::from_slice(&std::fs::read(repo("examples/demo.tracks2d.json")).unwrap()).unwrap();
+    let (w, h) = (demo["image"]["width"].as_f64().unwrap(), demo["image"]["height"].as_f64().unwrap());
+    let (cx, cy) = (w / 2.0, h / 2.0);
+    let (long, trained) = (2.0 * w, 1.3 * w);
+    let mut zoomed = demo.clone();
+    let s = trained / long;
+    for f in zoomed["frames"].as_array_mut().unwrap() {
+        for p in f["people"].as_array_mut().unwrap() {
+            for k in p["keypoints"].as_array_mut().unwrap() {
+                let (x, y) = (k[0].as_f64().unwrap(), k[1].as_f64().unwrap());
+                (k[0], k[1]) = ((cx + s * (x - cx)).into(), (cy + s * (y - cy)).into());
+            }
+        }
+    }
+    let zoomed_path = d.join("zoomed.tracks2d.json");
+    std::fs::write(&zoomed_path, serde_json::to_vec(&zoomed).unwrap()).unwrap();
+    let lift = |input: &Path, name: &str, f: f64, extra: &[&str]| -> Vec<f64> {
+        let out = d.join(format!("{name}.json"));
+        let camera = format!("{f},{f},{cx},{cy}");
+        let mut args = vec!["lift", input.to_str().unwrap(), "--camera", &camera, "--out", out.to_str().unwrap()];
+        args.extend(extra);
+        ok(&potr3d(&args));
+        let poses: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+        let mut v = vec![];
+        for f in poses["frames"].as_array().unwrap() {
+            for p in f["people"].as_array().unwrap() {
+                v.extend(p["joints"].as_array().unwrap().iter().flat_map(|j| j.as_array().unwrap().iter().map(|c| c.as_f64().unwrap())));
+            }
+        }
+        v
+    };
+    let demo_path = repo("examples/demo.tracks2d.json");
+    let clamped = lift(&demo_path, "long-lens", long, &[]);
+    let through_trained = lift(&zoomed_path, "trained-lens", trained, &["--lens", "as-given"]);
+    let as_given = lift(&demo_path, "long-lens-as-given", long, &["--lens", "as-given"]);
+    let max_diff = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert_eq!(clamped.len(), through_trained.len());
+    assert!(max_diff(&clamped, &through_trained) < 1e-4, "{} m", max_diff(&clamped, &through_trained));
+    assert!(max_diff(&clamped, &as_given) > 1e-3, "the lens changed nothing: {} m", max_diff(&clamped, &as_given));
+}
+
+#[test]
 fn openpose_real_folder_lifts_every_frame() {
     let real = repo(OPENPOSE_REAL);
     if skipped(&real) {

@@ -23,6 +23,27 @@ pub struct InputBatch {
 }
 
 impl InputBatch {
+    /// The same rays seen through a lens `s` times as long: every keypoint scaled by `s` about
+    /// its item's principal point, and the focal lengths by `s` (the principal point stays). A
+    /// pinhole camera's 3D is unchanged by it, so the output needs nothing undone. `s = 1`
+    /// changes nothing, bit for bit.
+    pub fn zoomed(mut self, s: f32) -> Self {
+        if s == 1.0 {
+            return self;
+        }
+        let per_item = self.t * self.n * self.k;
+        for b in 0..self.b {
+            let (cx, cy) = (self.intrinsics[b * 4 + 2], self.intrinsics[b * 4 + 3]);
+            for p in self.keypoints[b * per_item * 2..(b + 1) * per_item * 2].chunks_mut(2) {
+                p[0] = cx + s * (p[0] - cx);
+                p[1] = cy + s * (p[1] - cy);
+            }
+            self.intrinsics[b * 4] *= s;
+            self.intrinsics[b * 4 + 1] *= s;
+        }
+        self
+    }
+
     pub fn keypoints_shape(&self) -> [usize; 5] {
         [self.b, self.t, self.n, self.k, 2]
     }
@@ -81,5 +102,41 @@ impl InputBatch {
             }
         }
         InputBatch { b, t, n, k, keypoints, confidence, intrinsics, image_size }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch() -> InputBatch {
+        InputBatch {
+            b: 1,
+            t: 1,
+            n: 1,
+            k: 2,
+            keypoints: vec![700.0, 300.0, 250.0, 900.0],
+            confidence: vec![0.9, 0.9],
+            intrinsics: vec![2000.0, 2100.0, 500.0, 400.0],
+            image_size: vec![1000.0, 800.0],
+        }
+    }
+
+    #[test]
+    fn a_zoomed_batch_holds_the_same_rays() {
+        let a = batch();
+        let z = a.clone().zoomed(0.65);
+        assert_eq!(&z.intrinsics[2..], &a.intrinsics[2..], "the principal point stays");
+        for p in 0..2 {
+            // Each keypoint's ray, (u - cx) / fx and (v - cy) / fy, is the same.
+            for (c, (f, pp)) in [(0, (0, 2)), (1, (1, 3))] {
+                let ray = |b: &InputBatch| (b.keypoints[p * 2 + c] - b.intrinsics[pp]) / b.intrinsics[f];
+                assert!((ray(&z) - ray(&a)).abs() < 1e-6, "keypoint {p} axis {c}");
+            }
+        }
+        assert!((z.intrinsics[0] - 1300.0).abs() < 1e-3);
+        // A factor of 1 changes nothing, bit for bit; another factor does change the pixels.
+        assert_eq!(a.clone().zoomed(1.0), a);
+        assert_ne!(z.keypoints, a.keypoints);
     }
 }

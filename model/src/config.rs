@@ -61,6 +61,12 @@ pub struct Config {
     /// Ablation switch: with `false` the layers have no SJTT block (no attention over time).
     #[serde(default = "default_true")]
     pub sjtt: bool,
+    /// The focal lengths, over the image width, the model was trained on (the data engine's
+    /// `focal_over_width`; the trainer writes it). The runtime shows the network a camera
+    /// outside them as the same rays through the nearest lens inside (`potr3d_runtime::LensUse`).
+    /// `None` for models made before this field: cameras are taken as given.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub focal_over_width: Option<[f32; 2]>,
 }
 
 fn default_true() -> bool {
@@ -98,6 +104,7 @@ impl Default for Config {
             root_from_hips: true,
             ipst: true,
             sjtt: true,
+            focal_over_width: None,
         }
     }
 }

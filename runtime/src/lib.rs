@@ -16,7 +16,7 @@ mod lift;
 mod lift_file;
 
 pub use engine::{EngineKind, LoadOptions};
-pub use lift::{BoneFitUse, LiftOptions, LiftStream, TooManyPersons};
+pub use lift::{BoneFitUse, LensUse, LiftOptions, LiftStream, TooManyPersons};
 pub use lift_file::{lift_tracks2d_file, FileLift, FileLiftError, FileLiftSummary, Streamed};
 
 use potr3d_core::batch::InputBatch;
@@ -58,6 +58,9 @@ pub struct ModelInfo {
     pub parameters: u64,
     /// The exporter's config, as stored.
     pub config: serde_json::Value,
+    /// The focal lengths, over the image width, the model was trained on (the config's
+    /// `focal_over_width`); `None` for models that do not say.
+    pub focal_over_width: Option<[f32; 2]>,
     pub opset: i64,
     pub sha256: String,
     pub file_bytes: u64,
@@ -255,6 +258,17 @@ impl Model {
         if !(0.0..=1.0).contains(&mask_threshold) {
             return Err(format!("metadata mask_threshold {mask_threshold} outside [0, 1]"));
         }
+        let config = json(KEY_CONFIG)?;
+        let focal_over_width = match config.get("focal_over_width") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(v) => {
+                let r: [f32; 2] = serde_json::from_value(v.clone()).map_err(|e| format!("metadata config focal_over_width: {e}"))?;
+                if !(r[0].is_finite() && r[1].is_finite() && 0.0 < r[0] && r[0] <= r[1]) {
+                    return Err(format!("metadata config focal_over_width {r:?} is not a range of positive focal lengths"));
+                }
+                Some(r)
+            }
+        };
         Ok(ModelInfo {
             name: get(KEY_NAME)?.to_string(),
             format_version: version.to_string(),
@@ -265,7 +279,8 @@ impl Model {
             t_max: t_max as usize,
             n_max: n_max as usize,
             parameters: number(KEY_PARAMETERS)? as u64,
-            config: json(KEY_CONFIG)?,
+            config,
+            focal_over_width,
             opset,
             sha256: Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect(),
             file_bytes: bytes.len() as u64,

@@ -34,6 +34,35 @@ pub struct LiftOptions {
     /// When each clip's persons are redrawn with the bone lengths their 2D shows
     /// (`potr3d_core::bones`).
     pub bone_fit: BoneFitUse,
+    /// How a camera outside the focal lengths the model was trained on is shown to it.
+    pub lens: LensUse,
+}
+
+/// How the lift shows the network a camera whose focal length (over the image width) lies
+/// outside the range the model was trained on ([`crate::ModelInfo::focal_over_width`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum LensUse {
+    /// As the same rays through the nearest focal length inside the range: the 2D scaled about
+    /// the principal point and the focal length alike. The 3D comes back in the same camera
+    /// frame, so nothing is undone afterwards (docs/collapse.md, "Eighth session").
+    #[default]
+    TrainingRange,
+    /// As given.
+    AsGiven,
+}
+
+impl LensUse {
+    /// The factor the 2D and the focal lengths are scaled by for a camera `camera` on an
+    /// image `image`, for a model trained on `range`; 1 where nothing changes.
+    pub fn zoom(self, camera: &Intrinsics, image: ImageSize, range: Option<[f32; 2]>) -> f32 {
+        match (self, range) {
+            (LensUse::TrainingRange, Some([lo, hi])) if camera.fx > 0.0 && image.width > 0.0 => {
+                let r = camera.fx / image.width;
+                r.clamp(lo, hi) / r
+            }
+            _ => 1.0,
+        }
+    }
 }
 
 /// When the lift applies the bone fit ([`BONE_FIT`]).
@@ -112,6 +141,8 @@ pub struct LiftStream<'m> {
     pending: Vec<ClipWindow>,
     threads: usize,
     bone_fit: Option<BoneFit>,
+    /// The lens the network is shown the camera through ([`LensUse::zoom`]).
+    zoom: f32,
     definitions: DetectorDefinitions,
     /// What the clips run so far showed of each person's bones.
     evidence: BoneEvidence,
@@ -142,6 +173,7 @@ impl Model {
             pending: Vec::new(),
             threads: opts.threads.max(1),
             bone_fit: opts.bone_fit.fit_for(header),
+            zoom: opts.lens.zoom(&header.camera, header.image, self.info.focal_over_width),
             definitions: header.definitions,
             evidence: BoneEvidence::default(),
             clips: 0,
@@ -312,8 +344,9 @@ impl<'m> LiftStream<'m> {
             jobs.extend(self.pack(w)?.into_iter().map(|c| (w, c)));
         }
         let model = self.model;
-        let (camera, image) = (self.camera, self.image);
-        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&InputBatch::from_clip(clip, &camera, image)).map(|o| o.joints_cam);
+        let (camera, image, zoom) = (self.camera, self.image, self.zoom);
+        let batch = |clip: &DenseClip| InputBatch::from_clip(clip, &camera, image).zoomed(zoom);
+        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&batch(clip)).map(|o| o.joints_cam);
         let outputs: Vec<ClipResult> = if self.threads <= 1 || jobs.len() <= 1 {
             jobs.iter().map(run).collect()
         } else {
@@ -342,8 +375,7 @@ impl<'m> LiftStream<'m> {
             // In clip order, whatever the thread count: each fit sees the evidence of the clips
             // before it.
             if let Some(fit) = &self.bone_fit {
-                let batch = InputBatch::from_clip(clip, &camera, image);
-                self.evidence.fit_clip(fit, &batch, &clip.ids, w.start, &mut joints, thr, self.definitions);
+                self.evidence.fit_clip(fit, &batch(clip), &clip.ids, w.start, &mut joints, thr, self.definitions);
             }
             self.accumulate(*w, clip, &joints);
         }

@@ -3,7 +3,7 @@
 //! the outputs appear (renamed into place) only once everything succeeded.
 
 use crate::{LiftOptions, LiftStream, Model, RuntimeError};
-use potr3d_core::camera::{CameraOverride, Intrinsics};
+use potr3d_core::camera::{CameraOverride, ImageSize, Intrinsics};
 use potr3d_core::formats::{
     stream_tracks2d, AtomicFile, FormatError, Frame2d, Frame3d, JsonFramesWriter, Person2d, StreamError, TrackedFrame, Tracks2dFile,
     Tracks2dHeader, Tracks2dSink, TRACKS2D_FORMAT,
@@ -34,6 +34,8 @@ pub struct FileLiftSummary {
     pub camera: Intrinsics,
     /// The input had no camera and none was given: the default one was assumed.
     pub camera_defaulted: bool,
+    /// The input's image size.
+    pub image: ImageSize,
 }
 
 pub enum Streamed {
@@ -114,6 +116,7 @@ pub fn lift_tracks2d_file(model: &Model, job: &FileLift, on_frame: &mut dyn FnMu
         person_frames_in: sink.person_frames_in,
         camera: sink.header.map(|h| h.camera).expect("a valid file has a header"),
         camera_defaulted: sink.header.is_some_and(|h| h.camera_defaulted),
+        image: sink.header.map(|h| h.image).expect("a valid file has a header"),
     }))
 }
 

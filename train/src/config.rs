@@ -141,6 +141,11 @@ impl TrainConfig {
     }
 
     /// The augmentation config with the model's clip shape.
+    /// The model config the weights carry: this run's, with the focal lengths it trains on.
+    pub fn trained_model(&self) -> Config {
+        Config { focal_over_width: Some(self.augment.focal_over_width), ..self.model.clone() }
+    }
+
     pub fn augment(&self) -> AugmentConfig {
         AugmentConfig { frames: self.model.t_max, persons_max: self.model.n_max, ..self.augment.clone() }
     }
@@ -168,4 +173,17 @@ pub fn load_train_config(path: Option<&Path>) -> Result<TrainConfig> {
     }
     let model = Config::from_json(&text).map_err(|e| file_err(format!("neither a training config nor a model config: {e}")))?;
     Ok(TrainConfig { model, ..TrainConfig::default() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_weights_carry_the_focal_lengths_the_run_trains_on() {
+        let mut cfg = TrainConfig::default();
+        cfg.augment.focal_over_width = [0.7, 1.7];
+        assert_eq!(cfg.trained_model().focal_over_width, Some([0.7, 1.7]));
+        assert_eq!(cfg.model.focal_over_width, None, "the given model config is left as it is");
+    }
 }

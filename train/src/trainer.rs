@@ -96,13 +96,13 @@ impl Trainer {
             t
         } else {
             let initial = match &cfg.init_from {
-                None => Lifter::random(&cfg.model, cfg.seed, &device)?,
+                None => Lifter::random(&cfg.trained_model(), cfg.seed, &device)?,
                 // The stored config may differ from this run's where no tensor depends on it
                 // (a fine-tune may decode the root differently); every tensor must still fit.
                 Some(w) => Lifter::load(Path::new(w), None, &device)
                     .and_then(|l| {
                         let tensors = l.params().iter().map(|p| (p.name.clone(), p.value.clone())).collect();
-                        Lifter::from_tensors(&cfg.model, tensors, &device)
+                        Lifter::from_tensors(&cfg.trained_model(), tensors, &device)
                     })
                     .map_err(|e| file_err(Path::new(w), format!("cannot start from these weights: {e}")))?,
             };
@@ -127,12 +127,12 @@ impl Trainer {
         let best: f64 = get("best_val_mm")?.parse().map_err(|e| err(format!("best_val_mm: {e}")))?;
         let mut tensors = candle_core::safetensors::load_buffer(&bytes, &device).map_err(|e| err(format!("cannot read tensors: {e}")))?;
         let mut take = |k: String| tensors.remove(&k).ok_or_else(|| err(format!("tensor {k} missing")));
-        let initial = Lifter::random(&cfg.model, cfg.seed, &device)?;
+        let initial = Lifter::random(&cfg.trained_model(), cfg.seed, &device)?;
         let mut weights = HashMap::new();
         for p in initial.params() {
             weights.insert(p.name.clone(), take(format!("param.{}", p.name))?);
         }
-        let lifter = Lifter::from_tensors(&cfg.model, weights, &device)?;
+        let lifter = Lifter::from_tensors(&cfg.trained_model(), weights, &device)?;
         let model = TrainableLifter::new(&lifter, &device)?;
         let mut opt = AdamW::new(model.vars.clone(), AdamWConfig { lr: cfg.lr, weight_decay: cfg.weight_decay, ..Default::default() })?;
         opt.step = adam_step;
