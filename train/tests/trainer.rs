@@ -73,7 +73,10 @@ fn two_thousand_steps_straight_equal_one_thousand_resumed_twice() {
     // The best model written by the trainer loads as a plain lifter.
     second.save_best().unwrap();
     let best = Lifter::load(&resumed_dir.join("best.safetensors"), None, &candle_core::Device::Cpu).unwrap();
-    assert_eq!(best.cfg, config(2000).model);
+    // Its config is the run's, with the focal lengths the run trained on (the runtime's lens
+    // clamp reads them from the exported model).
+    assert_eq!(best.cfg, config(2000).trained_model());
+    assert_eq!(best.cfg.focal_over_width, Some(config(2000).augment.focal_over_width));
     std::fs::remove_dir_all(&base).ok();
 }
 
