@@ -363,16 +363,12 @@ pub fn markdown(r: &EvalReport) -> String {
     };
     let b = &r.baselines;
     format!(
-        "protocol {} ({} clips), model {}{}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
+        "protocol {} ({} clips), model {}{}{}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
         r.protocol,
         r.clips,
         r.model,
-        match (r.alone, r.bone_fit) {
-            (true, true) => ", each person lifted alone, bone fit",
-            (true, false) => ", each person lifted alone, the lifter's own bone lengths",
-            (false, true) => ", bone fit",
-            (false, false) => ", the lifter's own bone lengths",
-        },
+        if r.alone { ", each person lifted alone" } else { "" },
+        if r.bone_fit { ", bone fit" } else { ", the lifter's own bone lengths" },
         row("model, all joints", &r.all),
         row("model, occluded joints", &r.occluded),
         row("baseline: flat skeleton", &b.flat),

@@ -344,20 +344,21 @@ impl<'m> LiftStream<'m> {
             jobs.extend(self.pack(w)?.into_iter().map(|c| (w, c)));
         }
         let model = self.model;
-        let (camera, image, zoom) = (self.camera, self.image, self.zoom);
-        let batch = |clip: &DenseClip| InputBatch::from_clip(clip, &camera, image).zoomed(zoom);
-        let run = |(_, clip): &(ClipWindow, DenseClip)| model.run(&batch(clip)).map(|o| o.joints_cam);
-        let outputs: Vec<ClipResult> = if self.threads <= 1 || jobs.len() <= 1 {
-            jobs.iter().map(run).collect()
+        // Each clip's input, built once: the engine reads it, then the bone fit.
+        let batches: Vec<InputBatch> =
+            jobs.iter().map(|(_, clip)| InputBatch::from_clip(clip, &self.camera, self.image).zoomed(self.zoom)).collect();
+        let run = |b: &InputBatch| model.run(b).map(|o| o.joints_cam);
+        let outputs: Vec<ClipResult> = if self.threads <= 1 || batches.len() <= 1 {
+            batches.iter().map(run).collect()
         } else {
             let next = std::sync::atomic::AtomicUsize::new(0);
-            let done: Vec<std::sync::Mutex<Option<ClipResult>>> = jobs.iter().map(|_| Default::default()).collect();
+            let done: Vec<std::sync::Mutex<Option<ClipResult>>> = batches.iter().map(|_| Default::default()).collect();
             std::thread::scope(|scope| {
-                for _ in 0..self.threads.min(jobs.len()) {
+                for _ in 0..self.threads.min(batches.len()) {
                     scope.spawn(|| loop {
                         let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(job) = jobs.get(i) else { break };
-                        *done[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(run(job));
+                        let Some(b) = batches.get(i) else { break };
+                        *done[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(run(b));
                     });
                 }
             });
@@ -370,12 +371,12 @@ impl<'m> LiftStream<'m> {
                 .collect()
         };
         let thr = model.info.mask_threshold;
-        for ((w, clip), joints) in jobs.iter().zip(outputs) {
+        for (((w, clip), batch), joints) in jobs.iter().zip(&batches).zip(outputs) {
             let mut joints = joints?;
             // In clip order, whatever the thread count: each fit sees the evidence of the clips
             // before it.
             if let Some(fit) = &self.bone_fit {
-                self.evidence.fit_clip(fit, &batch(clip), &clip.ids, w.start, &mut joints, thr, self.definitions);
+                self.evidence.fit_clip(fit, batch, &clip.ids, w.start, &mut joints, thr, self.definitions);
             }
             self.accumulate(*w, clip, &joints);
         }

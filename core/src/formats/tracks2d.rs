@@ -91,7 +91,7 @@ impl Tracks2d {
     /// [`Tracks2d::validate`] with `definitions` as the map of COCO-17 hips and shoulders to
     /// body15's (`DetectorDefinitions::IDENTITY` keeps them as the file has them).
     pub fn validate_with(file: Tracks2dFile, name: &str, threshold: f32, definitions: DetectorDefinitions) -> Result<Self, FormatError> {
-        let header = check_header(&file.format, file.image, file.camera, file.fps, name)?;
+        let header = check_header(&file.format, file.image, file.camera, file.fps, name, applied_definitions(file.layout, definitions))?;
         if file.frames.len() > MAX_FRAMES {
             return Err(too_many_frames(name, file.frames.len()));
         }
@@ -109,8 +109,7 @@ impl Tracks2d {
             frames.push(checker.check(f, name)?);
         }
         checker.check_end(name)?;
-        let Tracks2dHeader { image, camera, camera_defaulted, fps, .. } = header;
-        let definitions = applied_definitions(file.layout, definitions);
+        let Tracks2dHeader { image, camera, camera_defaulted, fps, definitions } = header;
         Ok(Tracks2d { image, camera, camera_defaulted, fps, definitions, frames })
     }
 

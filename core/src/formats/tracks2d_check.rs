@@ -9,12 +9,14 @@ use crate::camera::{ImageSize, Intrinsics};
 use crate::skeleton::{coco17_to_body15_with, DetectorDefinitions, Keypoint2, Layout, DETECTOR_TO_RIG};
 
 /// The header checks of [`Tracks2d::validate`](super::Tracks2d::validate), in its order.
+/// `definitions` is the map the frames get (`applied_definitions`), carried into the header.
 pub(super) fn check_header(
     format: &str,
     image: ImageSize,
     camera: Option<Intrinsics>,
     fps: Option<f32>,
     name: &str,
+    definitions: DetectorDefinitions,
 ) -> Result<Tracks2dHeader, FormatError> {
     if format != TRACKS2D_FORMAT {
         return Err(err(name, "format", format!("expected \"{TRACKS2D_FORMAT}\", found \"{format}\"")));
@@ -41,7 +43,7 @@ pub(super) fn check_header(
     if !(fps.is_finite() && fps > 0.0) {
         return Err(err(name, "fps", format!("must be a positive number, found {fps}")));
     }
-    Ok(Tracks2dHeader { image, camera, camera_defaulted, fps, definitions: DetectorDefinitions::IDENTITY })
+    Ok(Tracks2dHeader { image, camera, camera_defaulted, fps, definitions })
 }
 
 pub(super) fn too_many_frames(name: &str, count: usize) -> FormatError {

@@ -61,15 +61,15 @@ impl<'a, S: Tracks2dSink> StreamState<'a, S> {
         if let Some((field, _)) = missing.iter().find(|m| m.1) {
             return Err(StreamError::Unstreamable(format!("\"frames\" comes before \"{field}\"")));
         }
-        let mut header = check_header(
+        let header = check_header(
             self.format.as_deref().unwrap_or_default(),
             self.image.expect("checked"),
             self.camera.flatten(),
             self.fps.flatten(),
             self.name,
+            applied_definitions(self.layout.expect("checked"), DETECTOR_TO_RIG),
         )
         .map_err(StreamError::Format)?;
-        header.definitions = applied_definitions(self.layout.expect("checked"), DETECTOR_TO_RIG);
         self.header = Some(header);
         self.checker = Some(FrameChecker::new(self.layout.expect("checked"), self.threshold));
         if let Err(e) = self.sink.header(&header) {
