@@ -30,10 +30,11 @@ for t in ["real-balancing", "real-participant0", "real-participant1"]:
     variants = json.load(open(f"{o}/{t}/multiview_check.json"))["variants"]
     v, rig = variants["ids"]["pooled"], variants["rig2d"]["pooled"]["model"]["pa_mpjpe_mm"]
     own = variants["ids_own"]["pooled"]["model"]["pa_mpjpe_mm"]
+    one = variants["ids_one"]["pooled"]["model"]["pa_mpjpe_mm"]
     mo, fl = v["model"], v["flat"]
     print(f"{t} (participant ids, 4 cameras): PA-MPJPE {mo['pa_mpjpe_mm']['mean']:.1f} / {mo['pa_mpjpe_mm']['median']:.1f}, "
           f"MPJPE rel {mo['mpjpe_rel_mm']['mean']:.1f}, shoulder {mo['shoulder_ratio']['median']:.2f}, hip {mo['hip_ratio']['median']:.2f}, "
           f"depth {mo['depth_err_pct']['mean']:+.1f} %; flat PA-MPJPE {fl['pa_mpjpe_mm']['mean']:.1f} / {fl['pa_mpjpe_mm']['median']:.1f}; "
-          f"without the bone fit {own['mean']:.1f} / {own['median']:.1f}; "
+          f"the fit's one pass {one['mean']:.1f} / {one['median']:.1f}; without the bone fit {own['mean']:.1f} / {own['median']:.1f}; "
           f"pose alone (the reference redrawn on the lifter's skeleton, exact 2D) {rig['mean']:.1f} / {rig['median']:.1f}")
 P

@@ -29,7 +29,7 @@ reference triangulated from the other views of the same detections.
    variants: `as detected` (the folder as it is: potr3d's own tracker picks the persons),
    `participant ids` (a copy holding only the associated participant, person_id 0, so the
    tracker is bypassed; `potr3d lift` applies its bone fit to this detector input, and the
-   variant `ids_own` lifts the same with `--bone-fit off`) and `participant ids, 30 fps` (the same, every second frame, as potr3d
+   variant `ids_own` lifts the same with `--bone-fit off`, `ids_one` with `--bone-passes one`) and `participant ids, 30 fps` (the same, every second frame, as potr3d
    assumes 30 fps for OpenPose input). The inputs are undistorted copies when distortion moves a
    detection by more than 1 px. The lifted track matching the participant (its 2D within 40 px of
    the reference's reprojection) is scored per frame on the 13 joints both rigs define alike
@@ -743,14 +743,16 @@ def main():
     # "ref2d" feeds the reference's own projection (the triangulated COCO-17 points, detections
     # where a point was not triangulated): what is left of the gap without the detector's noise.
     # "ids_own" is "ids" lifted with --bone-fit off: the lifter's own bone lengths, without the
-    # bone fit `potr3d lift` applies to a detector's input (core/src/bones.rs).
+    # bone fit `potr3d lift` applies to a detector's input (core/src/bones.rs); "ids_one" is
+    # "ids" with the fit's single pass through the network instead of its default two.
     # "rig2d" redraws the reference on the bone lengths the lifter draws (its medians on the
     # "ids_own" variant of that camera), feeds that pose's exact projection and scores against it: what is
     # left without the detector's noise and without its joint definitions (hips 1.7 x apart, a
     # longer torso), i.e. the pose alone. It is lifted with --keep-detector-joints: its 2D is
     # already on the rigs' joints, so the reader's map must not move them again.
     variants = [("as detected", "as_detected"), ("participant ids", "ids"),
-                ("participant ids, the lifter's own bone lengths (--bone-fit off)", "ids_own"), ("participant ids, 30 fps", "ids_30fps"),
+                ("participant ids, the lifter's own bone lengths (--bone-fit off)", "ids_own"),
+                ("participant ids, the bone fit's one pass (--bone-passes one)", "ids_one"), ("participant ids, 30 fps", "ids_30fps"),
                 ("participant ids, the reference's exact 2D", "ref2d"),
                 ("participant ids, the reference redrawn on the model's skeleton, its exact 2D", "rig2d"),
                 (f"participant ids, zoomed out to a focal length of {ZOOM_FOCAL_OVER_W} x width", "ids_zoom")]
@@ -781,7 +783,7 @@ def main():
                 folder = os.path.join(a.out, "inputs", v, names[c])
                 write_input(files[c], folder, cam, undistort, {f: keep.get(f) for f in fr}, renumber, replace, zoom)
             seen_by = cam if v != "ids_zoom" else dict(cam, K=cam["K"] @ np.diag([zoom, zoom, 1.0]))
-            extra = {"rig2d": ["--keep-detector-joints"], "ids_own": ["--bone-fit", "off"]}.get(v, [])
+            extra = {"rig2d": ["--keep-detector-joints"], "ids_own": ["--bone-fit", "off"], "ids_one": ["--bone-passes", "one"]}.get(v, [])
             pred, trk, cmd, error = lift(a.binary, a.model, folder, seen_by, a.out, f"{v}.{names[c]}", extra)
             if v == "ids_30fps":
                 back = {n: f for f, n in renumber.items()}

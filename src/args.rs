@@ -2,7 +2,7 @@
 //! the libraries.
 
 use clap::ValueEnum;
-use potr3d_runtime::{BoneFitUse, LensUse, TooManyPersons};
+use potr3d_runtime::{BoneFitUse, BonePasses, LensUse, TooManyPersons};
 
 #[derive(Clone, Copy, ValueEnum)]
 pub enum ProtocolArg {
@@ -82,6 +82,23 @@ pub enum BoneFitArg {
     Always,
     /// Never: the lifter's own bone lengths.
     Off,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum BonePassesArg {
+    /// One pass through the network; its output redrawn with the lengths the 2D shows.
+    One,
+    /// A second pass reads the 2D on the lifter's own proportions; twice the network's time.
+    Two,
+}
+
+impl From<BonePassesArg> for BonePasses {
+    fn from(b: BonePassesArg) -> Self {
+        match b {
+            BonePassesArg::One => BonePasses::One,
+            BonePassesArg::Two => BonePasses::Two,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]

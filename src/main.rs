@@ -5,7 +5,7 @@ mod args;
 mod bench;
 mod engines;
 
-use args::{BoneFitArg, FormatArg, InitArg, LensArg, ProtocolArg, TooManyArg};
+use args::{BoneFitArg, BonePassesArg, FormatArg, InitArg, LensArg, ProtocolArg, TooManyArg};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -247,6 +247,14 @@ struct LiftArgs {
     /// "Output").
     #[arg(long, value_enum, default_value = "detector")]
     bone_fit: BoneFitArg,
+    /// How many frames past each clip the bone fit reads the person's 2D before fitting the
+    /// clip: the output comes that much later in a stream (0: no delay, the lengths of the
+    /// frames so far).
+    #[arg(long, default_value_t = potr3d_runtime::BONE_LOOKAHEAD)]
+    bone_lookahead: usize,
+    /// How many times the bone fit runs each clip through the network (README, "Output").
+    #[arg(long, value_enum, default_value = "two")]
+    bone_passes: BonePassesArg,
     /// How a camera whose focal length lies outside the range the model was trained on (its
     /// metadata says which) is shown to it (README, "Output").
     #[arg(long, value_enum, default_value = "training-range")]
@@ -475,6 +483,8 @@ fn lift_options(a: &LiftArgs) -> LiftOptions {
         too_many: a.too_many.into(),
         threads: a.engine.threads(),
         bone_fit: a.bone_fit.into(),
+        bone_lookahead: Some(a.bone_lookahead),
+        bone_passes: a.bone_passes.into(),
         lens: a.lens.into(),
     }
 }
@@ -684,6 +694,8 @@ fn demo(model: Option<PathBuf>, out: PathBuf) -> Result<()> {
         tracks_out: None,
         keep_detector_joints: false,
         bone_fit: BoneFitArg::Detector,
+        bone_lookahead: potr3d_runtime::BONE_LOOKAHEAD,
+        bone_passes: BonePassesArg::Two,
         lens: LensArg::TrainingRange,
         render: Some(out.join("demo.gif")),
         engine: engines::EngineFlags { engine: engines::EngineArg::Tract, threads: None, weights: None },

@@ -97,11 +97,18 @@ fn the_thread_count_never_changes_the_output() {
             assert!(one == many, "{}: --threads {t} changed the output", input.display());
         }
         // The bone fit runs in clip order whatever the thread count (each clip sees the
-        // evidence of the clips before it).
+        // evidence of the clips up to 150 frames after it, and goes through a second pass).
         let (_, fit_one) = lift(&input, &model, &dir.join("fit-one.json"), &["--threads", "1", "--bone-fit", "always"]);
         let (_, fit_many) = lift(&input, &model, &dir.join("fit-many.json"), &["--threads", "3", "--bone-fit", "always"]);
         assert!(fit_one == fit_many, "{}: --threads 3 changed the fitted output", input.display());
         assert!(fit_one != one, "{}: the bone fit changed nothing", input.display());
+        // So do one pass (the default is two) and a shorter look-ahead (clips wait for the
+        // evidence after them).
+        let one_pass = ["--bone-fit", "always", "--bone-passes", "one", "--bone-lookahead", "40"];
+        let (_, single) = lift(&input, &model, &dir.join("single-one.json"), &[&["--threads", "1"][..], &one_pass].concat());
+        let (_, single_many) = lift(&input, &model, &dir.join("single-many.json"), &[&["--threads", "3"][..], &one_pass].concat());
+        assert!(single == single_many, "{}: --threads 3 changed the one-pass output", input.display());
+        assert!(single != fit_one, "{}: one pass and a look-ahead of 40 changed nothing", input.display());
         // Negative control: the comparison sees a change (another overlap).
         let (_, other) = lift(&input, &model, &dir.join("other.json"), &["--threads", "3", "--overlap", "3"]);
         assert!(one != other);

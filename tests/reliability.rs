@@ -318,6 +318,20 @@ fn coco_zero_image_size_flag() {
 }
 
 #[test]
+fn lift_bone_lookahead_past_the_evidence() {
+    // The bone fit keeps a person's last EVIDENCE_FRAMES (900) frames: a look-ahead that would
+    // push a clip's own frames out of them is refused before anything is lifted. Its control,
+    // the largest allowed (900 - T_max 5), lifts.
+    let extra = ["--bone-fit", "always", "--bone-lookahead", "896"];
+    lift_refuses("lookahead", "ok.json", valid_tracks().as_bytes(), &extra, 1, "a bone-fit look-ahead of 896 frames is more than the 895");
+    let dir = scratch("lookahead-control");
+    let (input, out) = (dir.join("ok.json"), dir.join("poses.json"));
+    std::fs::write(&input, valid_tracks()).unwrap();
+    ok(&potr3d(&["lift", s(&input), "--model", s(&model().0), "--out", s(&out), "--bone-fit", "always", "--bone-lookahead", "895"]));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn coco_no_person_detections() {
     let mut v: serde_json::Value = serde_json::from_slice(&coco_sample()).unwrap();
     for d in v.as_array_mut().unwrap() {

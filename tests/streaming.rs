@@ -10,14 +10,17 @@ use common::{ok, potr3d};
 
 use candle_core::Device;
 use potr3d_core::batch::InputBatch;
-use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, DenseClip, Timeline};
+use potr3d_core::clip::{blend_weight, check_clip_size, has_valid_keypoint, plan_clips, ClipWindow, DenseClip, Timeline};
 use potr3d_core::formats::{Frame3d, Person3d, Poses3dFile, Tracks2d, Tracks2dFile};
 use potr3d_core::synthetic::{pacing_scene, walking_scene};
 use potr3d_model::{Config, Lifter};
-use potr3d_runtime::{BoneFitUse, LiftOptions, Model, RuntimeError, TooManyPersons};
+use potr3d_runtime::{BoneFitUse, BonePasses, LiftOptions, Model, RuntimeError, TooManyPersons};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
+
+/// A clip run by the reference lift: its window, persons, input and output.
+type Run = (ClipWindow, DenseClip, InputBatch, Vec<f32>);
 
 /// The whole-file lift as `runtime/src/lift.rs` had it before streaming (commit 23d0152),
 /// unchanged but for returning only the frames.
@@ -31,7 +34,7 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
     let timeline = Timeline::new(&tracks.frames).map_err(RuntimeError::Input)?;
     let windows = plan_clips(timeline.slots.len(), t_max, overlap);
     let mut acc: HashMap<(usize, i64), (Vec<f32>, f32)> = HashMap::new();
-    let mut evidence = potr3d_core::bones::BoneEvidence::default();
+    let mut runs: Vec<Run> = Vec::new();
     for &w in &windows {
         let ids = DenseClip::slot_ids(&tracks.frames, &timeline, w, thr, &|_| true);
         if ids.len() > info.n_max && opts.too_many == TooManyPersons::Refuse {
@@ -60,28 +63,57 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
         }
         if clip.n > 0 {
             let batch = InputBatch::from_clip(&clip, &tracks.camera, tracks.image);
-            let mut joints = model.run(&batch)?.joints_cam;
-            // The bone fit, added to the lift after streaming came: on each clip's output, in
-            // clip order, with the evidence of the clips before.
-            if let Some(fit) = &opts.bone_fit.fit_for(&tracks.header()) {
-                evidence.fit_clip(fit, &batch, &clip.ids, w.start, &mut joints, thr, tracks.definitions);
-            }
-            for tt in 0..clip.t {
-                let ti = w.start + tt;
-                let Some(fi) = timeline.slots[ti] else { continue };
-                let weight = blend_weight(w, ti, overlap);
-                for p in &tracks.frames[fi].people {
-                    if !has_valid_keypoint(&p.keypoints, thr) {
-                        continue;
+            let joints = model.run(&batch)?.joints_cam;
+            runs.push((w, clip, batch, joints));
+        }
+    }
+    // The bone fit, added to the lift after streaming came: each clip's output is fitted on the
+    // evidence of the clips up to the first that ends `lookahead` frames past it (all of them
+    // where none does).
+    if let Some(fit) = &opts.bone_fit.fit_for(&tracks.header()) {
+        let lookahead = opts.bone_lookahead.unwrap_or(potr3d_runtime::BONE_LOOKAHEAD);
+        let end = |r: &Run| r.0.start + r.0.len;
+        let upto: Vec<usize> =
+            runs.iter().map(|c| runs.iter().position(|j| end(j) >= end(c) + lookahead).unwrap_or(runs.len() - 1)).collect();
+        let mut evidence = potr3d_core::bones::BoneEvidence::default();
+        for j in 0..runs.len() {
+            let (w, clip, batch, joints) = &runs[j];
+            evidence.observe(batch, &clip.ids, w.start, joints, thr, tracks.definitions);
+            for c in (0..runs.len()).filter(|&c| upto[c] == j) {
+                let (_, clip, batch, joints) = &mut runs[c];
+                let Some(plan) = evidence.plan(fit, batch, &clip.ids, joints, thr) else { continue };
+                if opts.bone_passes == BonePasses::Two {
+                    let mut second = batch.clone();
+                    plan.rescale_input(&mut second, thr);
+                    let out = model.run(&second)?.joints_cam;
+                    // At the first pass's roots.
+                    for (pose, first) in out.chunks(k * 3).zip(joints.chunks_mut(k * 3)) {
+                        let root = [first[0], first[1], first[2]];
+                        for (i, v) in first.iter_mut().enumerate() {
+                            *v = pose[i] + (root[i % 3] - pose[i % 3]);
+                        }
                     }
-                    let Ok(slot) = clip.ids.binary_search(&p.id) else { continue };
-                    let base = (tt * clip.n + slot) * k * 3;
-                    let e = acc.entry((ti, p.id)).or_insert_with(|| (vec![0.0; k * 3], 0.0));
-                    for (s, v) in e.0.iter_mut().zip(&joints[base..base + k * 3]) {
-                        *s += weight * v;
-                    }
-                    e.1 += weight;
                 }
+                plan.redraw_output(batch, joints, thr);
+            }
+        }
+    }
+    for (w, clip, _, joints) in &runs {
+        for tt in 0..clip.t {
+            let ti = w.start + tt;
+            let Some(fi) = timeline.slots[ti] else { continue };
+            let weight = blend_weight(*w, ti, overlap);
+            for p in &tracks.frames[fi].people {
+                if !has_valid_keypoint(&p.keypoints, thr) {
+                    continue;
+                }
+                let Ok(slot) = clip.ids.binary_search(&p.id) else { continue };
+                let base = (tt * clip.n + slot) * k * 3;
+                let e = acc.entry((ti, p.id)).or_insert_with(|| (vec![0.0; k * 3], 0.0));
+                for (s, v) in e.0.iter_mut().zip(&joints[base..base + k * 3]) {
+                    *s += weight * v;
+                }
+                e.1 += weight;
             }
         }
     }
@@ -104,7 +136,7 @@ fn reference_lift(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Resul
         .collect())
 }
 
-fn too_many_error(timeline: &Timeline, w: potr3d_core::clip::ClipWindow, ids: &[i64], n_max: usize) -> RuntimeError {
+fn too_many_error(timeline: &Timeline, w: ClipWindow, ids: &[i64], n_max: usize) -> RuntimeError {
     let (a, b) = (timeline.first + w.start as u64, timeline.first + (w.start + w.len - 1) as u64);
     let shown = if ids.len() > 16 { format!("{:?} and {} more", &ids[..16], ids.len() - 16) } else { format!("{ids:?}") };
     RuntimeError::Input(format!("frames {a} to {b} hold {} persons (ids {shown}); the model takes at most {n_max}", ids.len()))
@@ -155,17 +187,22 @@ fn assert_bits_equal(a: &[Frame3d], b: &[Frame3d], case: &str) {
 }
 
 /// Pushes `tracks` through a `LiftStream` one frame at a time, checking that it holds at most
-/// T_max + stride + 1 slots and hands frames out as it goes.
+/// T_max + stride + 1 slots (and the bone fit's look-ahead) and hands frames out as it goes.
 fn streamed(model: &Model, tracks: &Tracks2d, opts: &LiftOptions) -> Result<Vec<Frame3d>, RuntimeError> {
     let t_max = model.info().t_max;
     let stride = t_max - opts.overlap.unwrap_or(t_max / 3).min(t_max - 1);
+    let lookahead = if opts.bone_fit.fit_for(&tracks.header()).is_some() {
+        opts.bone_lookahead.unwrap_or(potr3d_runtime::BONE_LOOKAHEAD) + stride
+    } else {
+        0
+    };
     let mut s = model.lift_stream(&tracks.header(), opts)?;
     let mut out = Vec::new();
     for f in &tracks.frames {
         out.extend(s.push(f.clone())?);
-        assert!(s.buffered_slots() <= t_max + stride + 1, "{} slots buffered", s.buffered_slots());
+        assert!(s.buffered_slots() <= t_max + stride + 1 + lookahead, "{} slots buffered", s.buffered_slots());
     }
-    if tracks.frames.len() > 2 * (t_max + stride) {
+    if tracks.frames.len() > 2 * (t_max + stride) + lookahead {
         assert!(!out.is_empty(), "a long input gave nothing before its end");
     }
     out.extend(s.finish()?);
@@ -248,6 +285,17 @@ fn long_with_gaps_and_persons_entering_and_leaving() {
     let fitted = check(default_model(), &long, &LiftOptions { bone_fit: BoneFitUse::Always, ..Default::default() }, "bone fit");
     let plain = check(default_model(), &long, &LiftOptions::default(), "no bone fit");
     assert_ne!(fitted, plain, "the bone fit changed nothing");
+    // Its look-ahead, streamed too: the default (150 frames), none, and one of a few clips,
+    // each different from the others (the controls: the look-ahead reaches the fit).
+    let la = |l: usize| LiftOptions { bone_fit: BoneFitUse::Always, bone_lookahead: Some(l), ..Default::default() };
+    let none = check(default_model(), &long, &la(0), "bone fit, no look-ahead");
+    let some = check(default_model(), &long, &la(40), "bone fit, look-ahead 40");
+    assert_ne!(fitted, none, "the default look-ahead changed nothing");
+    assert_ne!(some, none, "a look-ahead of 40 frames changed nothing");
+    assert_ne!(some, fitted, "a look-ahead of 40 frames fits as 150 does");
+    // The default's second pass against one pass, streamed too.
+    let one = LiftOptions { bone_fit: BoneFitUse::Always, bone_passes: BonePasses::One, ..Default::default() };
+    assert_ne!(check(default_model(), &long, &one, "bone fit, one pass"), fitted, "the second pass changed nothing");
 }
 
 #[test]

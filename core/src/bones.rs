@@ -18,10 +18,18 @@
 //! direction; the root stays where the lifter put it, and the skeleton is redrawn from the
 //! root outwards.
 //!
-//! What is "seen so far": a video is lifted clip by clip, in order ([`BoneEvidence`]). Each
-//! clip's persons are fitted on the extents of their frames up to the clip's end (at most the
-//! last [`EVIDENCE_FRAMES`]), so a person's lengths settle as the video shows more of it, the
-//! streamed and the whole-file lift agree bit for bit, and the memory stays bounded.
+//! What is "seen": a video is lifted clip by clip, in order ([`BoneEvidence`]). Each clip adds
+//! its persons' extents ([`BoneEvidence::observe`]); a clip is fitted ([`BoneEvidence::plan`])
+//! on what is held of its persons when the runtime releases it, the frames up to its end plus
+//! the runtime's look-ahead (at most the last [`EVIDENCE_FRAMES`]). So a person's lengths settle
+//! as the video shows more of it, the streamed and the whole-file lift agree bit for bit, and
+//! the memory stays bounded.
+//!
+//! Two passes ([`ClipFit`]): the network reads 2D on the rigs' proportions best, since it was
+//! trained on them. So the runtime's default runs each clip twice: the first pass's depths give
+//! the person's lengths, the second reads the person's 2D with each bone scaled to the lifter's
+//! proportions ([`ClipFit::rescale_input`], the 2D size kept), and its pose is redrawn with the
+//! person's lengths ([`ClipFit::redraw_output`]).
 //!
 //! The extents are read from the 2D as the detector placed it: where the reader moved a
 //! detector's hips and shoulders to the rigs' joints for the network, the move is undone here
@@ -138,21 +146,57 @@ pub fn redraw(pose: &[[f32; 3]], parents: &[i32], lengths: &[Option<f32>]) -> Ve
 }
 
 /// What a video has shown so far of each person's bones: per person id, the extents of its
-/// frames (the last [`EVIDENCE_FRAMES`]), in frame order.
+/// frames (the last [`EVIDENCE_FRAMES`]), in frame order, each frame's both on the detector's
+/// own joints and on the 2D as the network reads it (the reader's map applied).
 #[derive(Debug, Clone, Default)]
 pub struct BoneEvidence {
-    /// (id, timeline index of its last frame added, extents of its frames).
+    /// (id, timeline index of its last frame added, per frame: K detector extents then K read).
     people: Vec<(i64, usize, VecDeque<Vec<f32>>)>,
+}
+
+/// One clip's bone fit, planned from the evidence held when it was made
+/// ([`BoneEvidence::plan`]): per person slot, the lengths its output is redrawn with
+/// ([`ClipFit::redraw_output`]) and the factors that give its 2D the lifter's proportions for a
+/// second pass through the network ([`ClipFit::rescale_input`]).
+#[derive(Debug, Clone)]
+pub struct ClipFit {
+    slots: Vec<SlotFit>,
+}
+
+/// One person slot's part of a [`ClipFit`].
+#[derive(Debug, Clone)]
+struct SlotFit {
+    /// The lengths the output is redrawn with (the detector's joints); `None`: as lifted.
+    lengths: Vec<Option<f32>>,
+    /// Each bone's (by child joint) factor in the 2D a second pass reads: the lifter's own
+    /// length over the one the 2D shows, divided by their geometric mean so that the person's
+    /// 2D size, the depth cue, stays.
+    input_scale: Vec<f32>,
+}
+
+/// The geometric mean of the finite, positive `v`; 1 for none.
+fn geometric_mean(v: impl Iterator<Item = f32>) -> f32 {
+    let (sum, n) = v.filter(|x| x.is_finite() && *x > 0.0).fold((0.0f64, 0usize), |(s, n), x| (s + (x as f64).ln(), n + 1));
+    if n == 0 {
+        1.0
+    } else {
+        (sum / n as f64).exp() as f32
+    }
+}
+
+/// The median over `lifted` of joint `j`'s bone length (to its parent); `None` for the root or
+/// no bone drawn.
+fn lifted_median(lifted: &[Vec<[f32; 3]>], parents: &[i32], j: usize) -> Option<f32> {
+    let p = usize::try_from(parents[j]).ok()?;
+    let mut drawn: Vec<f32> = lifted.iter().map(|pose| norm(sub(pose[j], pose[p]))).filter(|l| l.is_finite() && *l > 0.0).collect();
+    percentile(&mut drawn, 0.5)
 }
 
 impl BoneEvidence {
     /// Fits the output `joints` (`[1, T, N, K, 3]`, camera coordinates) of one clip whose input
     /// is `batch` (B = 1, body15), whose slots hold persons `ids`, and whose first frame is the
-    /// video's timeline index `start`. Clips must come in timeline order. Each person's frames
-    /// after the last one added join its evidence (a person is in a frame where a keypoint
-    /// reaches `threshold`), then its frames in the clip are redrawn with the lengths of all its
-    /// evidence. `definitions` is the map the reader applied to the 2D, undone before the
-    /// extents are read.
+    /// video's timeline index `start`: [`BoneEvidence::observe`], then [`BoneEvidence::fit`].
+    /// Clips must come in timeline order.
     #[allow(clippy::too_many_arguments)]
     pub fn fit_clip(
         &mut self,
@@ -164,19 +208,40 @@ impl BoneEvidence {
         threshold: f32,
         definitions: DetectorDefinitions,
     ) {
-        let (t, n, k) = (batch.t, batch.n, batch.k);
-        if batch.b != 1 || k != BODY15.len() || ids.len() != n || joints.len() != t * n * k * 3 {
-            return;
+        self.observe(batch, ids, start, joints, threshold, definitions);
+        self.fit(fit, batch, ids, joints, threshold);
+    }
+
+    /// Redraws each person's frames in one clip's output `joints` with the lengths of all the
+    /// evidence held of that person now (which may run past the clip's end: the lift's
+    /// look-ahead): [`BoneEvidence::plan`], then [`ClipFit::redraw_output`]. A person with no
+    /// evidence keeps its lifted lengths. Arguments as in [`BoneEvidence::fit_clip`].
+    pub fn fit(&self, fit: &BoneFit, batch: &InputBatch, ids: &[i64], joints: &mut [f32], threshold: f32) {
+        if let Some(plan) = self.plan(fit, batch, ids, joints, threshold) {
+            plan.redraw_output(batch, joints, threshold);
         }
-        let parents = BODY15.parents;
+    }
+
+    /// Adds what one clip shows of its persons' bones: each person's frames after the last one
+    /// added join its evidence (a person is in a frame where a keypoint reaches `threshold`),
+    /// their extents read from `batch`'s 2D (with `definitions`, the map the reader applied,
+    /// undone) at the depths of the clip's lifted, not yet fitted, `joints`. Arguments as in
+    /// [`BoneEvidence::fit_clip`]; clips must come in timeline order.
+    pub fn observe(
+        &mut self,
+        batch: &InputBatch,
+        ids: &[i64],
+        start: usize,
+        joints: &[f32],
+        threshold: f32,
+        definitions: DetectorDefinitions,
+    ) {
+        let Some((n, k)) = fits(batch, ids, joints) else { return };
         let focal = [batch.intrinsics[0], batch.intrinsics[1]];
         // People not seen for longer than the evidence holds are forgotten.
         self.people.retain(|e| e.1 + EVIDENCE_FRAMES >= start);
         for (slot, &id) in ids.iter().enumerate() {
             let at = |tt: usize| (tt * n + slot) * k;
-            let present: Vec<usize> = (0..t).filter(|&tt| batch.confidence[at(tt)..at(tt) + k].iter().any(|&c| c >= threshold)).collect();
-            let poses: Vec<Vec<[f32; 3]>> =
-                present.iter().map(|&tt| (0..k).map(|j| std::array::from_fn(|c| joints[(at(tt) + j) * 3 + c])).collect()).collect();
             let e = match self.people.iter().position(|e| e.0 == id) {
                 Some(i) => &mut self.people[i],
                 None => {
@@ -184,34 +249,131 @@ impl BoneEvidence {
                     self.people.last_mut().expect("just pushed")
                 }
             };
-            for (&tt, pose) in present.iter().zip(&poses) {
+            for tt in present(batch, slot, threshold) {
                 if !e.2.is_empty() && start + tt <= e.1 {
                     continue; // an overlap frame an earlier clip added
                 }
-                let mut kp: Vec<Keypoint2> = (0..k)
+                let read: Vec<Keypoint2> = (0..k)
                     .map(|j| {
                         let i = at(tt) + j;
                         Keypoint2 { x: batch.keypoints[i * 2], y: batch.keypoints[i * 2 + 1], score: batch.confidence[i] }
                     })
                     .collect();
-                definitions.undo(&mut kp, threshold);
-                e.2.push_back(extents(pose, &kp, parents, threshold, focal));
+                let mut detector = read.clone();
+                definitions.undo(&mut detector, threshold);
+                let pose = pose_at(joints, at(tt), k);
+                let mut both = extents(&pose, &detector, BODY15.parents, threshold, focal);
+                both.extend(extents(&pose, &read, BODY15.parents, threshold, focal));
+                e.2.push_back(both);
                 e.1 = start + tt;
                 if e.2.len() > EVIDENCE_FRAMES {
                     e.2.pop_front();
                 }
             }
-            if poses.is_empty() {
-                continue;
-            }
-            let lengths = lengths(e.2.iter().map(|v| v.as_slice()), &poses, parents, fit);
-            for (&tt, pose) in present.iter().zip(&poses) {
-                for (j, p) in redraw(pose, parents, &lengths).iter().enumerate() {
-                    joints[(at(tt) + j) * 3..(at(tt) + j) * 3 + 3].copy_from_slice(p);
+        }
+    }
+
+    /// Plans the fit of one clip whose lifted output is `joints` from the evidence held of its
+    /// persons now; `None` where the fit cannot read the clip (not B = 1 and body15). Arguments
+    /// as in [`BoneEvidence::fit_clip`].
+    pub fn plan(&self, fit: &BoneFit, batch: &InputBatch, ids: &[i64], joints: &[f32], threshold: f32) -> Option<ClipFit> {
+        let (n, k) = fits(batch, ids, joints)?;
+        let parents = BODY15.parents;
+        let as_lifted = || SlotFit { lengths: vec![None; k], input_scale: vec![1.0; k] };
+        let slots = ids
+            .iter()
+            .enumerate()
+            .map(|(slot, &id)| {
+                let Some(e) = self.people.iter().find(|e| e.0 == id) else { return as_lifted() };
+                let poses: Vec<Vec<[f32; 3]>> =
+                    present(batch, slot, threshold).into_iter().map(|tt| pose_at(joints, (tt * n + slot) * k, k)).collect();
+                if poses.is_empty() {
+                    return as_lifted();
+                }
+                let lengths = lengths(e.2.iter().map(|v| &v[..k]), &poses, parents, fit);
+                let read = self::lengths(e.2.iter().map(|v| &v[k..]), &poses, parents, fit);
+                let mut input_scale: Vec<f32> = (0..k)
+                    .map(|j| match (read[j], lifted_median(&poses, parents, j)) {
+                        (Some(r), Some(m)) if r > 0.0 => m / r,
+                        _ => 1.0,
+                    })
+                    .collect();
+                let g = geometric_mean(input_scale.iter().copied().skip(1));
+                input_scale.iter_mut().skip(1).for_each(|s| *s /= g);
+                SlotFit { lengths, input_scale }
+            })
+            .collect();
+        Some(ClipFit { slots })
+    }
+}
+
+impl ClipFit {
+    /// The clip's input `batch` with each person's 2D bones scaled by its `input_scale`, from
+    /// the root outwards, each frame: what a second pass reads. A joint with an end of its bone
+    /// below `threshold` moves with its parent.
+    pub fn rescale_input(&self, batch: &mut InputBatch, threshold: f32) {
+        let (t, n, k) = (batch.t, batch.n, batch.k);
+        let parents = BODY15.parents;
+        for (slot, f) in self.slots.iter().enumerate() {
+            for tt in 0..t {
+                let base = (tt * n + slot) * k;
+                let old: Vec<[f32; 2]> = (0..k).map(|j| [batch.keypoints[(base + j) * 2], batch.keypoints[(base + j) * 2 + 1]]).collect();
+                let seen = |j: usize| batch.confidence[base + j] >= threshold;
+                let mut shift = vec![[0.0f32; 2]; k];
+                for j in 0..k {
+                    let Ok(p) = usize::try_from(parents[j]) else { continue };
+                    shift[j] = shift[p];
+                    if seen(j) && seen(p) {
+                        for c in 0..2 {
+                            shift[j][c] += (old[j][c] - old[p][c]) * (f.input_scale[j] - 1.0);
+                        }
+                    }
+                }
+                for j in 0..k {
+                    batch.keypoints[(base + j) * 2] += shift[j][0];
+                    batch.keypoints[(base + j) * 2 + 1] += shift[j][1];
                 }
             }
         }
     }
+
+    /// An output `joints` (`[1, T, N, K, 3]`) for input `batch`: each person's frames (a
+    /// keypoint at `threshold` or above) redrawn with its lengths, each bone in its direction.
+    pub fn redraw_output(&self, batch: &InputBatch, joints: &mut [f32], threshold: f32) {
+        let (n, k) = (batch.n, batch.k);
+        for (slot, f) in self.slots.iter().enumerate() {
+            for tt in present(batch, slot, threshold) {
+                let base = (tt * n + slot) * k;
+                for (j, p) in redraw(&pose_at(joints, base, k), BODY15.parents, &f.lengths).iter().enumerate() {
+                    joints[(base + j) * 3..(base + j) * 3 + 3].copy_from_slice(p);
+                }
+            }
+        }
+    }
+}
+
+/// `(N, K)` of a clip the fit can read (B = 1, body15, one id per slot, `joints` of the
+/// batch's size); `None` otherwise.
+fn fits(batch: &InputBatch, ids: &[i64], joints: &[f32]) -> Option<(usize, usize)> {
+    let (t, n, k) = (batch.t, batch.n, batch.k);
+    (batch.b == 1 && k == BODY15.len() && ids.len() == n && joints.len() == t * n * k * 3).then_some((n, k))
+}
+
+/// The frames of the clip in which the person in `slot` is present (a keypoint reaches
+/// `threshold`).
+fn present(batch: &InputBatch, slot: usize, threshold: f32) -> Vec<usize> {
+    let (n, k) = (batch.n, batch.k);
+    (0..batch.t)
+        .filter(|&tt| {
+            let at = (tt * n + slot) * k;
+            batch.confidence[at..at + k].iter().any(|&c| c >= threshold)
+        })
+        .collect()
+}
+
+/// The `k` joints from offset `at` (in joints) of `joints`.
+fn pose_at(joints: &[f32], at: usize, k: usize) -> Vec<[f32; 3]> {
+    (0..k).map(|j| std::array::from_fn(|c| joints[(at + j) * 3 + c])).collect()
 }
 
 /// The bone fit applied to an engine's output `joints` (`[B, T, N, K, 3]`) for `batch`, each
@@ -425,6 +587,78 @@ mod tests {
         let mut late = joints(9);
         evidence.fit_clip(&fit, &clip(&second, f), &[7], 6 + EVIDENCE_FRAMES + 9, &mut late, 0.3, DetectorDefinitions::IDENTITY);
         assert!((shin(&late) - shin(&alone)).abs() < 1e-6, "late: {}", shin(&late));
+    }
+
+    #[test]
+    fn a_clip_fitted_after_the_next_one_is_observed_gets_the_lengths_it_shows() {
+        // The look-ahead: clip 1 is a still, foreshortened person, clip 2 shows its bones in the
+        // image plane. Clip 1 fitted once clip 2 has been observed takes clip 2's lengths.
+        let f = 1000.0;
+        let truth = [0.4; 15];
+        let still: Vec<Vec<Keypoint2>> = (0..9).map(|_| project(&posed([0.0, 0.0, 5.0], &dirs(1, 1.2), &truth), f)).collect();
+        let moving: Vec<Vec<Keypoint2>> = (0..9).map(|t| project(&posed([0.0, 0.0, 5.0], &dirs(t, 1.2), &truth), f)).collect();
+        let lifted = |t: usize| posed([0.0, 0.0, 5.0], &dirs(t, 1.2), &[0.3; 15]);
+        let out_still: Vec<f32> = (0..9).flat_map(|_| lifted(1).into_iter().flatten()).collect();
+        let out_moving: Vec<f32> = (0..9).flat_map(|t| lifted(t).into_iter().flatten()).collect();
+        let shin = |j: &[f32]| ((j[9] - j[6]).powi(2) + (j[10] - j[7]).powi(2) + (j[11] - j[8]).powi(2)).sqrt();
+        let fit = BoneFit { floor: 0.0, ..BONE_FIT };
+        let defs = DetectorDefinitions::IDENTITY;
+        let mut evidence = BoneEvidence::default();
+        evidence.observe(&clip(&still, f), &[7], 0, &out_still, 0.3, defs);
+        evidence.observe(&clip(&moving, f), &[7], 6, &out_moving, 0.3, defs);
+        let mut first = out_still.clone();
+        evidence.fit(&fit, &clip(&still, f), &[7], &mut first, 0.3);
+        assert!((shin(&first) - 0.4).abs() < 0.01, "with the look-ahead: {}", shin(&first));
+        // Negative control: fitted on its own frames (no look-ahead) it reads its foreshortened 2D.
+        let mut alone = out_still.clone();
+        BoneEvidence::default().fit_clip(&fit, &clip(&still, f), &[7], 0, &mut alone, 0.3, defs);
+        assert!(shin(&alone) < 0.6 * 0.4, "alone: {}", shin(&alone));
+        // A person the evidence has not seen keeps the lifted lengths.
+        let mut unseen = out_still.clone();
+        evidence.fit(&fit, &clip(&still, f), &[8], &mut unseen, 0.3);
+        assert_eq!(unseen, out_still);
+    }
+
+    #[test]
+    fn the_second_pass_reads_the_2d_on_the_lifters_proportions() {
+        // The 2D shows shins twice as long as the lifter draws them (0.6 m against 0.3), every
+        // other bone as it draws them.
+        let f = 1000.0;
+        let mut truth = [0.3; 15];
+        (truth[3], truth[6]) = (0.6, 0.6);
+        let frames: Vec<Vec<Keypoint2>> = (0..8).map(|t| project(&posed([0.0, 0.0, 5.0], &dirs(t, 1.0), &truth), f)).collect();
+        let joints: Vec<f32> = (0..8).flat_map(|t| posed([0.0, 0.0, 5.0], &dirs(t, 1.0), &[0.3; 15]).into_iter().flatten()).collect();
+        let batch = clip(&frames, f);
+        let fit = BoneFit { floor: 0.0, ..BONE_FIT };
+        let mut evidence = BoneEvidence::default();
+        evidence.observe(&batch, &[0], 0, &joints, 0.3, DetectorDefinitions::IDENTITY);
+        let plan = evidence.plan(&fit, &batch, &[0], &joints, 0.3).unwrap();
+        let scale = &plan.slots[0].input_scale;
+        assert!((scale[3] / scale[2] - 0.5).abs() < 0.01 && (scale[6] / scale[5] - 0.5).abs() < 0.01, "{scale:?}");
+        // Only proportions change: the factors' geometric mean is 1, so the 2D size stays.
+        assert!((geometric_mean(scale[1..].iter().copied()) - 1.0).abs() < 1e-4);
+        let mut second = batch.clone();
+        plan.rescale_input(&mut second, 0.3);
+        let px = |b: &InputBatch, j: usize| [b.keypoints[j * 2], b.keypoints[j * 2 + 1]];
+        let len = |b: &InputBatch, a: usize, c: usize| (px(b, a)[0] - px(b, c)[0]).hypot(px(b, a)[1] - px(b, c)[1]);
+        assert_eq!(px(&second, 0), px(&batch, 0), "the root stays");
+        let shin_over_thigh = |b: &InputBatch| len(b, 3, 2) / len(b, 2, 1);
+        assert!((shin_over_thigh(&second) / shin_over_thigh(&batch) - 0.5).abs() < 0.01);
+        // The output is still redrawn with the 2D's own lengths: the shin 0.6 m.
+        let mut out = joints.clone();
+        plan.redraw_output(&batch, &mut out, 0.3);
+        let shin = ((out[9] - out[6]).powi(2) + (out[10] - out[7]).powi(2) + (out[11] - out[8]).powi(2)).sqrt();
+        assert!((shin - 0.6).abs() < 0.01, "shin {shin}");
+        // A joint whose bone has an end unseen moves with its parent only (the control: with both
+        // ends seen the ankle moves by another amount than the knee).
+        let mut masked = batch.clone();
+        masked.confidence[2] = 0.1; // r_knee
+        plan.rescale_input(&mut masked, 0.3);
+        let shift = |b: &InputBatch, j: usize| [px(b, j)[0] - px(&batch, j)[0], px(b, j)[1] - px(&batch, j)[1]];
+        let (knee, ankle) = (shift(&masked, 2), shift(&masked, 3));
+        assert!((knee[0] - ankle[0]).abs() < 1e-4 && (knee[1] - ankle[1]).abs() < 1e-4, "{knee:?} {ankle:?}");
+        let (knee, ankle) = (shift(&second, 2), shift(&second, 3));
+        assert!((knee[0] - ankle[0]).abs() + (knee[1] - ankle[1]).abs() > 1.0, "{knee:?} {ankle:?}");
     }
 
     #[test]

@@ -16,7 +16,7 @@ mod lift;
 mod lift_file;
 
 pub use engine::{EngineKind, LoadOptions};
-pub use lift::{BoneFitUse, LensUse, LiftOptions, LiftStream, TooManyPersons};
+pub use lift::{BoneFitUse, BonePasses, LensUse, LiftOptions, LiftStream, TooManyPersons, BONE_LOOKAHEAD};
 pub use lift_file::{lift_tracks2d_file, FileLift, FileLiftError, FileLiftSummary, Streamed};
 
 use potr3d_core::batch::InputBatch;

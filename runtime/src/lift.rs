@@ -3,12 +3,13 @@
 //!
 //! One implementation, streaming: [`LiftStream`] takes frames one at a time and hands back each
 //! output frame as soon as no clip still to come covers it, so it holds at most about
-//! T_max + stride frames whatever the video's length. [`Model::lift`] (a whole tracks file) is
+//! T_max + stride frames whatever the video's length (with the bone fit on, its look-ahead
+//! more: [`LiftOptions::bone_lookahead`]). [`Model::lift`] (a whole tracks file) is
 //! that stream fed with every frame.
 
 use crate::{Model, RuntimeError};
 use potr3d_core::batch::InputBatch;
-use potr3d_core::bones::{BoneEvidence, BoneFit, BONE_FIT};
+use potr3d_core::bones::{BoneEvidence, BoneFit, ClipFit, BONE_FIT, EVIDENCE_FRAMES};
 use potr3d_core::camera::{ImageSize, Intrinsics};
 use potr3d_core::clip::{
     blend_weight, check_clip_size, group_nearby, has_valid_keypoint, person_centres, plan_clips, ClipPlanner, ClipWindow, DenseClip,
@@ -34,6 +35,11 @@ pub struct LiftOptions {
     /// When each clip's persons are redrawn with the bone lengths their 2D shows
     /// (`potr3d_core::bones`).
     pub bone_fit: BoneFitUse,
+    /// How many frames past a clip's end the bone fit's evidence reaches before the clip is
+    /// fitted; default [`BONE_LOOKAHEAD`]. The output comes that much later in a stream.
+    pub bone_lookahead: Option<usize>,
+    /// How many times each clip goes through the network when the bone fit is on.
+    pub bone_passes: BonePasses,
     /// How a camera outside the focal lengths the model was trained on is shown to it.
     pub lens: LensUse,
 }
@@ -92,6 +98,27 @@ impl BoneFitUse {
     }
 }
 
+/// The default look-ahead of the bone fit ([`LiftOptions::bone_lookahead`]), in frames: 5 s at
+/// 30 fps. A clip is fitted on what the person shows up to this far past its end, so the first
+/// clips of a video get the lengths the next seconds show rather than their own frames alone
+/// (on the real multi-view trials, docs/collapse.md, "Ninth session"). 0: the lengths of the
+/// frames up to the clip's end, with no delay.
+pub const BONE_LOOKAHEAD: usize = 150;
+
+/// How the bone fit uses the network ([`LiftOptions::bone_passes`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum BonePasses {
+    /// The network's output redrawn with the lengths the 2D shows.
+    One,
+    /// The first pass's depths give the lengths; a second pass reads the person's 2D redrawn on
+    /// the lifter's own proportions (the rigs' it was trained on, the 2D size kept), and its
+    /// pose, placed at the first pass's root, is redrawn with the person's lengths. Twice the
+    /// network's time. On the real multi-view trials 1.7 to 3.5 mm of PA-MPJPE better than
+    /// [`BonePasses::One`] (docs/collapse.md, "Ninth session").
+    #[default]
+    Two,
+}
+
 /// The rule for clips with more persons than the model takes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum TooManyPersons {
@@ -109,6 +136,14 @@ pub enum TooManyPersons {
 
 /// One clip's `joints_cam`, or why it failed.
 type ClipResult = Result<Vec<f32>, RuntimeError>;
+
+/// A clip run but not yet blended in: its bone fit waits for the evidence of the frames after it.
+struct Unfitted {
+    window: ClipWindow,
+    clip: DenseClip,
+    batch: InputBatch,
+    joints: Vec<f32>,
+}
 
 /// One timeline slot not yet final: its input frame (`None` in a gap of the frame numbers) and,
 /// per person id, the weighted sum of the joints of the clips run so far and the total weight.
@@ -146,6 +181,11 @@ pub struct LiftStream<'m> {
     definitions: DetectorDefinitions,
     /// What the clips run so far showed of each person's bones.
     evidence: BoneEvidence,
+    /// Frames past a clip's end the evidence must reach before the clip is fitted.
+    lookahead: usize,
+    /// Clips run, in order, waiting for that evidence.
+    unfitted: VecDeque<Unfitted>,
+    passes: BonePasses,
     clips: usize,
     failed: bool,
 }
@@ -157,6 +197,14 @@ impl Model {
         let overlap = opts.overlap.unwrap_or(t_max / 3);
         if overlap >= t_max {
             return Err(RuntimeError::Input(format!("overlap {overlap} must be below the model's T_max {t_max}")));
+        }
+        let lookahead = opts.bone_lookahead.unwrap_or(BONE_LOOKAHEAD);
+        // A clip is fitted on evidence that still holds its own frames and its persons.
+        if lookahead + t_max > EVIDENCE_FRAMES {
+            return Err(RuntimeError::Input(format!(
+                "a bone-fit look-ahead of {lookahead} frames is more than the {} the evidence holds past a clip of {t_max}",
+                EVIDENCE_FRAMES - t_max
+            )));
         }
         Ok(LiftStream {
             model: self,
@@ -176,6 +224,9 @@ impl Model {
             zoom: opts.lens.zoom(&header.camera, header.image, self.info.focal_over_width),
             definitions: header.definitions,
             evidence: BoneEvidence::default(),
+            lookahead,
+            unfitted: VecDeque::new(),
+            passes: opts.bone_passes,
             clips: 0,
             failed: false,
         })
@@ -293,6 +344,8 @@ impl<'m> LiftStream<'m> {
             self.pending.push(w);
         }
         self.run_pending()?;
+        let ready = self.release(usize::MAX);
+        self.complete(ready)?;
         let mut out = Vec::new();
         while let Some(slot) = self.slots.pop_front() {
             out.extend(self.output(slot));
@@ -309,8 +362,12 @@ impl<'m> LiftStream<'m> {
                 self.run_pending()?;
             }
         }
-        // A slot is final once no window to come covers it and the pending ones have run.
-        let final_below = self.pending.first().map_or(self.planner.final_below(), |w| w.start.min(self.planner.final_below()));
+        // A slot is final once no window to come covers it, the pending ones have run and the
+        // ones run have been fitted.
+        let final_below = [self.pending.first().map(|w| w.start), self.unfitted.front().map(|u| u.window.start)]
+            .into_iter()
+            .flatten()
+            .fold(self.planner.final_below(), usize::min);
         while self.base < final_below {
             let slot = self.slots.pop_front().expect("final slots are buffered");
             self.base += 1;
@@ -335,53 +392,118 @@ impl<'m> LiftStream<'m> {
         Some(Frame3d { frame: f.frame, people })
     }
 
-    /// Runs the pending windows (their clips in parallel on up to `threads` threads), then adds
-    /// their weighted outputs to their slots' sums in window order.
+    /// Runs the pending windows (their clips in parallel on up to `threads` threads), then, in
+    /// window order, adds their weighted outputs to their slots' sums, or with the bone fit on
+    /// adds what they show to the evidence and queues them until it reaches far enough.
     fn run_pending(&mut self) -> Result<(), RuntimeError> {
         let windows = std::mem::take(&mut self.pending);
         let mut jobs: Vec<(ClipWindow, DenseClip)> = Vec::new();
         for &w in &windows {
             jobs.extend(self.pack(w)?.into_iter().map(|c| (w, c)));
         }
-        let model = self.model;
         // Each clip's input, built once: the engine reads it, then the bone fit.
         let batches: Vec<InputBatch> =
             jobs.iter().map(|(_, clip)| InputBatch::from_clip(clip, &self.camera, self.image).zoomed(self.zoom)).collect();
-        let run = |b: &InputBatch| model.run(b).map(|o| o.joints_cam);
-        let outputs: Vec<ClipResult> = if self.threads <= 1 || batches.len() <= 1 {
-            batches.iter().map(run).collect()
-        } else {
-            let next = std::sync::atomic::AtomicUsize::new(0);
-            let done: Vec<std::sync::Mutex<Option<ClipResult>>> = batches.iter().map(|_| Default::default()).collect();
-            std::thread::scope(|scope| {
-                for _ in 0..self.threads.min(batches.len()) {
-                    scope.spawn(|| loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                        let Some(b) = batches.get(i) else { break };
-                        *done[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(run(b));
-                    });
-                }
-            });
-            done.into_iter()
-                .map(|d| {
-                    d.into_inner()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .unwrap_or_else(|| Err(RuntimeError::Inference("a clip worker stopped".into())))
-                })
-                .collect()
-        };
-        let thr = model.info.mask_threshold;
-        for (((w, clip), batch), joints) in jobs.iter().zip(&batches).zip(outputs) {
-            let mut joints = joints?;
-            // In clip order, whatever the thread count: each fit sees the evidence of the clips
-            // before it.
-            if let Some(fit) = &self.bone_fit {
-                self.evidence.fit_clip(fit, batch, &clip.ids, w.start, &mut joints, thr, self.definitions);
+        let outputs = self.run_all(&batches);
+        let thr = self.model.info.mask_threshold;
+        let mut ready = Vec::new();
+        for (((window, clip), batch), joints) in jobs.into_iter().zip(batches).zip(outputs) {
+            let joints = joints?;
+            if self.bone_fit.is_none() {
+                self.accumulate(window, &clip, &joints);
+                continue;
             }
-            self.accumulate(*w, clip, &joints);
+            // In clip order, whatever the thread count: a clip is fitted on the evidence of the
+            // clips up to the first that ends `lookahead` frames past it.
+            self.evidence.observe(&batch, &clip.ids, window.start, &joints, thr, self.definitions);
+            self.unfitted.push_back(Unfitted { window, clip, batch, joints });
+            ready.extend(self.release(window.start + window.len));
         }
+        self.complete(ready)?;
         self.clips += windows.len();
         Ok(())
+    }
+
+    /// The queued clips that the evidence, which now reaches timeline slot `seen` (exclusive;
+    /// `usize::MAX` at the end of the input), covers `lookahead` frames past, each with its fit
+    /// planned now.
+    fn release(&mut self, seen: usize) -> Vec<(Unfitted, Option<ClipFit>)> {
+        let Some(fit) = self.bone_fit else { return vec![] };
+        let thr = self.model.info.mask_threshold;
+        let mut ready = Vec::new();
+        while let Some(u) = self.unfitted.front() {
+            if seen != usize::MAX && u.window.start + u.window.len + self.lookahead > seen {
+                break;
+            }
+            let u = self.unfitted.pop_front().expect("a front clip");
+            let plan = self.evidence.plan(&fit, &u.batch, &u.clip.ids, &u.joints, thr);
+            ready.push((u, plan));
+        }
+        ready
+    }
+
+    /// Fits the released clips (through a second pass first with [`BonePasses::Two`]) and adds
+    /// them to their slots' sums, in order.
+    fn complete(&mut self, ready: Vec<(Unfitted, Option<ClipFit>)>) -> Result<(), RuntimeError> {
+        let thr = self.model.info.mask_threshold;
+        let mut ready = ready;
+        if self.passes == BonePasses::Two {
+            let second: Vec<InputBatch> = ready
+                .iter()
+                .map(|(u, plan)| {
+                    let mut b = u.batch.clone();
+                    if let Some(plan) = plan {
+                        plan.rescale_input(&mut b, thr);
+                    }
+                    b
+                })
+                .collect();
+            let k = self.model.info.joints.len();
+            for ((u, _), out) in ready.iter_mut().zip(self.run_all(&second)) {
+                let mut out = out?;
+                // The root stays the first pass's: it read the person's 2D size as it is (the
+                // second pass's proportions move the depth, 12 points on the real child).
+                for (first, pose) in u.joints.chunks_exact(k * 3).zip(out.chunks_exact_mut(k * 3)) {
+                    let shift: [f32; 3] = std::array::from_fn(|c| first[c] - pose[c]);
+                    pose.iter_mut().enumerate().for_each(|(i, v)| *v += shift[i % 3]);
+                }
+                u.joints = out;
+            }
+        }
+        for (mut u, plan) in ready {
+            if let Some(plan) = plan {
+                plan.redraw_output(&u.batch, &mut u.joints, thr);
+            }
+            self.accumulate(u.window, &u.clip, &u.joints);
+        }
+        Ok(())
+    }
+
+    /// Runs the network on `batches`, in parallel on up to `threads` threads.
+    fn run_all(&self, batches: &[InputBatch]) -> Vec<ClipResult> {
+        let model = self.model;
+        let run = |b: &InputBatch| model.run(b).map(|o| o.joints_cam);
+        if self.threads <= 1 || batches.len() <= 1 {
+            return batches.iter().map(run).collect();
+        }
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let done: Vec<std::sync::Mutex<Option<ClipResult>>> = batches.iter().map(|_| Default::default()).collect();
+        std::thread::scope(|scope| {
+            for _ in 0..self.threads.min(batches.len()) {
+                scope.spawn(|| loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(b) = batches.get(i) else { break };
+                    *done[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(run(b));
+                });
+            }
+        });
+        done.into_iter()
+            .map(|d| {
+                d.into_inner()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .unwrap_or_else(|| Err(RuntimeError::Inference("a clip worker stopped".into())))
+            })
+            .collect()
     }
 
     /// The packed clips window `w` (all its slots buffered) runs as: one, none (nobody in it),
