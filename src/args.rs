@@ -104,7 +104,7 @@ impl From<BonePassesArg> for BonePasses {
 #[derive(Clone, Copy, ValueEnum)]
 pub enum LensArg {
     /// A camera outside the focal lengths the model was trained on is shown to it as the same
-    /// rays through the nearest focal length inside them.
+    /// rays through the focal length in their middle.
     TrainingRange,
     /// The camera as given.
     AsGiven,
@@ -136,5 +136,19 @@ impl From<TooManyArg> for TooManyPersons {
             TooManyArg::Refuse => TooManyPersons::Refuse,
             TooManyArg::KeepMostConfident => TooManyPersons::KeepMostConfident,
         }
+    }
+}
+
+/// `potr3d eval --lens DRAWN,SHOWN`: two focal lengths over the image width, each positive and
+/// finite.
+pub fn parse_lens_pair(s: &str) -> Result<[f32; 2], String> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("expected DRAWN,SHOWN, found {s:?}"))?;
+    match v[..] {
+        [d, s] if d.is_finite() && s.is_finite() && d > 0.0 && s > 0.0 => Ok([d, s]),
+        _ => Err(format!("expected two positive focal lengths over the width, DRAWN,SHOWN, found {s:?}")),
     }
 }

@@ -101,6 +101,11 @@ enum Command {
         /// the synthetic 2D is on the rigs' joints, where `potr3d lift` does not fit either.
         #[arg(long)]
         bone_fit: bool,
+        /// DRAWN,SHOWN: every camera drawn with a focal length of DRAWN x the image width and
+        /// shown to the model as the same rays through SHOWN x (what `potr3d lift --lens` does
+        /// for a camera outside the training range).
+        #[arg(long, value_parser = args::parse_lens_pair)]
+        lens: Option<[f32; 2]>,
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -305,9 +310,10 @@ fn main() {
         Command::Config { out } => write_config(out),
         Command::Augment(a) => augment(a),
         Command::Train(a) => train(a),
-        Command::Eval { model, data, train_data, protocol, clips, views, seed, alone, bone_fit, out, engine } => {
+        Command::Eval { model, data, train_data, protocol, clips, views, seed, alone, bone_fit, lens, out, engine } => {
             let bone_fit = bone_fit.then_some(potr3d_core::bones::BONE_FIT);
-            eval(model, data, train_data, protocol.into(), potr3d_eval::EvalOptions { clips, seed, views, alone, bone_fit }, out, engine)
+            let opts = potr3d_eval::EvalOptions { clips, seed, views, alone, bone_fit, lens };
+            eval(model, data, train_data, protocol.into(), opts, out, engine)
         }
         Command::Bench(b) => bench::run(b),
         Command::Sample { out, frames, people, noise, seed, coco } => sample(out, frames, people, noise, seed, coco),

@@ -290,16 +290,16 @@ fn a_coco17_tracks2d_file_gets_the_bone_fit_and_a_body15_one_does_not() {
 }
 
 #[test]
-fn a_long_lens_is_shown_to_the_model_as_the_same_rays_through_the_longest_it_was_trained_on() {
+fn a_long_lens_is_shown_to_the_model_as_the_same_rays_through_the_middle_of_its_training_range() {
     // The shipped model was trained on focal lengths of 0.6 to 1.3 x the width (its metadata).
-    // The demo's 2D seen through a 2.0 x width lens is lifted as the same rays through a 1.3 x
+    // The demo's 2D seen through a 2.0 x width lens is lifted as the same rays through a 0.95 x
     // width one: the same as lifting, as given, that view's 2D (zoomed about the principal
     // point) with that camera. Its control: the long lens as given lifts differently.
     let d = scratch("lens");
     let demo: serde_json::Value = serde_json::from_slice(&std::fs::read(repo("examples/demo.tracks2d.json")).unwrap()).unwrap();
     let (w, h) = (demo["image"]["width"].as_f64().unwrap(), demo["image"]["height"].as_f64().unwrap());
     let (cx, cy) = (w / 2.0, h / 2.0);
-    let (long, trained) = (2.0 * w, 1.3 * w);
+    let (long, trained) = (2.0 * w, 0.95 * w);
     let mut zoomed = demo.clone();
     let s = trained / long;
     for f in zoomed["frames"].as_array_mut().unwrap() {

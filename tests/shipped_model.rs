@@ -210,3 +210,34 @@ fn the_shipped_model_beats_the_three_baselines() {
 fn target_the_shipped_model_beats_the_linear_lifter_with_true_widths() {
     check_bar(TARGET, "target");
 }
+
+/// `potr3d eval --lens DRAWN,SHOWN` with `--clips 16`: the JSON report.
+fn eval_lens(model: &Path, data: &Path, lens: &str, out: &Path) -> serde_json::Value {
+    let train = data.join("train");
+    let args = ["eval", "--model", model.to_str().unwrap(), "--data", train.to_str().unwrap(), "--protocol", "val"];
+    ok(&potr3d(&[&args[..], &["--clips", "16", "--lens", lens, "--out", out.to_str().unwrap()]].concat()));
+    serde_json::from_slice(&std::fs::read(out).unwrap()).unwrap()
+}
+
+#[test]
+fn eval_shows_the_same_cameras_through_another_lens() {
+    // `potr3d eval --lens 1.54,S` draws every camera at 1.54 x width and shows the model the
+    // same rays through S x: the clips, and so the flat skeleton (which reads the 2D with its
+    // own camera), stay; the model's input is another one.
+    let Some(data) = data_dir() else {
+        eprintln!("SKIPPED: no training data at POTR3D_DATA or ../shared/data (the baselines are fitted on it)");
+        return;
+    };
+    let dir = scratch("eval-lens");
+    let model = repo("models/potr3d.onnx");
+    let given = eval_lens(&model, &data, "1.54,1.54", &dir.join("given.json"));
+    let zoomed = eval_lens(&model, &data, "1.54,0.95", &dir.join("zoomed.json"));
+    assert_eq!(given["baselines"]["flat"], zoomed["baselines"]["flat"], "the clips changed with the lens shown");
+    assert_eq!(given["lens"], serde_json::json!([1.54, 1.54]));
+    // Negative controls: the model's figures move with the lens shown, and the flat skeleton
+    // with the lens drawn.
+    assert_ne!(given["all"], zoomed["all"], "the lens shown changed nothing");
+    let other = eval_lens(&model, &data, "1.2,1.2", &dir.join("other.json"));
+    assert_ne!(given["baselines"]["flat"], other["baselines"]["flat"], "the lens drawn changed nothing");
+    std::fs::remove_dir_all(dir).ok();
+}

@@ -49,14 +49,19 @@ pub struct BoneFit {
     pub percentile: f32,
     /// No bone is made shorter than this fraction of its lifted length (median over the clip).
     pub floor: f32,
-    /// A bone seen with both ends valid in fewer frames than this keeps its lifted length.
+    /// A bone seen with both ends valid in fewer frames than this (with its twin, where they
+    /// are read together) keeps its lifted length.
     pub min_frames: usize,
+    /// A left bone and its right twin read as one: their extents pooled, one length for both
+    /// (a bone that stays foreshortened, the leg a still person stands on, takes its twin's).
+    pub symmetric: bool,
 }
 
 /// The fit `potr3d lift` applies to a detector's input (and `potr3d eval --bone-fit`). Set on
 /// the real multi-view trials' whole-track estimates (docs/collapse.md, "Eighth session"): the
-/// floor is what keeps a still person's foreshortened bones.
-pub const BONE_FIT: BoneFit = BoneFit { percentile: 0.9, floor: 0.85, min_frames: 5 };
+/// floor is what keeps a still person's foreshortened bones; the twins read together since the
+/// ninth session.
+pub const BONE_FIT: BoneFit = BoneFit { percentile: 0.9, floor: 0.85, min_frames: 5, symmetric: true };
 
 /// The most frames of one person the evidence keeps (30 s at 30 fps): older ones are dropped.
 pub const EVIDENCE_FRAMES: usize = 900;
@@ -106,21 +111,33 @@ pub fn extents(pose: &[[f32; 3]], keypoints: &[Keypoint2], parents: &[i32], thre
 
 /// Each bone's length under `fit` from the extents of the frames seen (`evidence`, each
 /// [`extents`]' output), floored against the lifted poses being redrawn; `None` for the root
-/// and for a bone the fit leaves as lifted.
+/// and for a bone the fit leaves as lifted. With [`BoneFit::symmetric`], each of
+/// `mirror_pairs` (by child joint) is read as one bone.
 pub fn lengths<'a>(
     evidence: impl Iterator<Item = &'a [f32]> + Clone,
     lifted: &[Vec<[f32; 3]>],
     parents: &[i32],
+    mirror_pairs: &[(usize, usize)],
     fit: &BoneFit,
 ) -> Vec<Option<f32>> {
     (0..parents.len())
         .map(|j| {
-            let p = usize::try_from(parents[j]).ok()?;
-            let mut seen: Vec<f32> = evidence.clone().map(|e| e[j]).filter(|v| v.is_finite()).collect();
+            usize::try_from(parents[j]).ok()?;
+            // The bones read together: this one, and with `symmetric` its mirror twin.
+            let twin = mirror_pairs.iter().find_map(|&(a, b)| (a == j).then_some(b).or((b == j).then_some(a)));
+            let bones: Vec<usize> = std::iter::once(j).chain(twin.filter(|_| fit.symmetric)).collect();
+            let mut seen: Vec<f32> = bones.iter().flat_map(|&b| evidence.clone().map(move |e| e[b])).filter(|v| v.is_finite()).collect();
             if seen.len() < fit.min_frames {
                 return None;
             }
-            let mut drawn: Vec<f32> = lifted.iter().map(|pose| norm(sub(pose[j], pose[p]))).filter(|l| l.is_finite() && *l > 0.0).collect();
+            let mut drawn: Vec<f32> = bones
+                .iter()
+                .flat_map(|&b| {
+                    let p = parents[b] as usize;
+                    lifted.iter().map(move |pose| norm(sub(pose[b], pose[p])))
+                })
+                .filter(|l| l.is_finite() && *l > 0.0)
+                .collect();
             let from_2d = percentile(&mut seen, fit.percentile)?;
             Some(from_2d.max(fit.floor * percentile(&mut drawn, 0.5)?))
         })
@@ -290,8 +307,8 @@ impl BoneEvidence {
                 if poses.is_empty() {
                     return as_lifted();
                 }
-                let lengths = lengths(e.2.iter().map(|v| &v[..k]), &poses, parents, fit);
-                let read = self::lengths(e.2.iter().map(|v| &v[k..]), &poses, parents, fit);
+                let lengths = lengths(e.2.iter().map(|v| &v[..k]), &poses, parents, BODY15.mirror_pairs, fit);
+                let read = self::lengths(e.2.iter().map(|v| &v[k..]), &poses, parents, BODY15.mirror_pairs, fit);
                 let mut input_scale: Vec<f32> = (0..k)
                     .map(|j| match (read[j], lifted_median(&poses, parents, j)) {
                         (Some(r), Some(m)) if r > 0.0 => m / r,
@@ -436,7 +453,7 @@ mod tests {
     /// The lengths of one track whose frames are all its evidence.
     fn track_lengths(lifted: &[Vec<[f32; 3]>], kp: &[Vec<Keypoint2>], f: f32, fit: &BoneFit) -> Vec<Option<f32>> {
         let evidence: Vec<Vec<f32>> = lifted.iter().zip(kp).map(|(p, k)| extents(p, k, BODY15.parents, 0.3, [f, f])).collect();
-        lengths(evidence.iter().map(|e| e.as_slice()), lifted, BODY15.parents, fit)
+        lengths(evidence.iter().map(|e| e.as_slice()), lifted, BODY15.parents, BODY15.mirror_pairs, fit)
     }
 
     /// One person's clip as the runtime hands it to [`BoneEvidence::fit_clip`].
@@ -462,7 +479,8 @@ mod tests {
         let real: Vec<Vec<[f32; 3]>> = (0..frames).map(|t| posed([0.1, 0.0, 5.0], &dirs(t, 1.0), &truth)).collect();
         let lifted: Vec<Vec<[f32; 3]>> = (0..frames).map(|t| posed([0.1, 0.0, 5.0], &dirs(t, 1.0), &[0.3; 15])).collect();
         let kp: Vec<Vec<Keypoint2>> = real.iter().map(|p| project(p, f)).collect();
-        let fit = BoneFit { floor: 0.0, ..BONE_FIT };
+        // Each bone on its own: the truth here is not left-right symmetric.
+        let fit = BoneFit { floor: 0.0, symmetric: false, ..BONE_FIT };
         let lengths = track_lengths(&lifted, &kp, f, &fit);
         assert_eq!(lengths[0], None, "the root has no bone");
         for j in 1..15 {
@@ -490,16 +508,49 @@ mod tests {
     }
 
     #[test]
+    fn a_bone_and_its_twin_read_one_length() {
+        // The right shin (joint 3) points at the camera in every frame, the left one (6) turns
+        // through the image plane; both are 0.45 m. The lifter drew 0.3 m.
+        let f = 1000.0;
+        let frames = 10;
+        let foreshortened = |t: usize| {
+            let mut d = dirs(t, 1.0);
+            d[3] = [0.05, 0.05, 1.0];
+            d
+        };
+        let real: Vec<Vec<[f32; 3]>> = (0..frames).map(|t| posed([0.1, 0.0, 5.0], &foreshortened(t), &[0.45; 15])).collect();
+        let lifted: Vec<Vec<[f32; 3]>> = (0..frames).map(|t| posed([0.1, 0.0, 5.0], &foreshortened(t), &[0.3; 15])).collect();
+        let kp: Vec<Vec<Keypoint2>> = real.iter().map(|p| project(p, f)).collect();
+        let fit = BoneFit { floor: 0.0, ..BONE_FIT };
+        let l = track_lengths(&lifted, &kp, f, &fit);
+        assert!(fit.symmetric, "the default reads twins together");
+        for j in [3, 6] {
+            assert!((l[j].unwrap() - 0.45).abs() < 0.02 * 0.45, "joint {j}: {:?}", l[j]);
+        }
+        // Negative control: read on its own, the right shin reads its foreshortened 2D.
+        let alone = track_lengths(&lifted, &kp, f, &BoneFit { symmetric: false, ..fit });
+        assert!(alone[3].unwrap() < 0.5 * 0.45, "alone: {:?}", alone[3]);
+        assert!((alone[6].unwrap() - 0.45).abs() < 0.02 * 0.45);
+        // A bone never seen takes its twin's length.
+        let mut hidden = kp.clone();
+        hidden.iter_mut().for_each(|frame| frame[3].score = 0.1);
+        let l = track_lengths(&lifted, &hidden, f, &fit);
+        assert!((l[3].unwrap() - 0.45).abs() < 0.02 * 0.45, "{:?}", l[3]);
+    }
+
+    #[test]
     fn a_bone_seen_in_too_few_frames_keeps_its_lifted_length() {
         let lifted: Vec<Vec<[f32; 3]>> = (0..10).map(|t| posed([0.0, 0.0, 4.0], &dirs(t, 0.5), &[0.3; 15])).collect();
         let mut kp: Vec<Vec<Keypoint2>> = lifted.iter().map(|p| project(p, 800.0)).collect();
         for (t, frame) in kp.iter_mut().enumerate() {
-            if t >= BONE_FIT.min_frames - 1 {
-                frame[3].score = 0.1; // r_ankle below the threshold from here on
+            if 2 * t >= BONE_FIT.min_frames - 1 {
+                // Both ankles (twins, read together: min_frames - 1 frames between them) below
+                // the threshold from here on.
+                (frame[3].score, frame[6].score) = (0.1, 0.1);
             }
         }
         let l = track_lengths(&lifted, &kp, 800.0, &BONE_FIT);
-        assert_eq!(l[3], None);
+        assert_eq!((l[3], l[6]), (None, None));
         assert!(l[2].is_some());
         let out = redraw(&lifted[0], BODY15.parents, &l);
         let shin = norm(sub(out[3], out[2]));

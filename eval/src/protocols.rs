@@ -188,6 +188,9 @@ pub struct EvalReport {
     pub alone: bool,
     /// The bone fit applied to the model's output (`EvalOptions::bone_fit`).
     pub bone_fit: bool,
+    /// `[drawn, shown]` focal lengths over the image width (`EvalOptions::lens`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lens: Option<[f32; 2]>,
     pub clips: usize,
     pub all: Metrics,
     pub occluded: Metrics,
@@ -268,28 +271,40 @@ pub struct EvalOptions {
     /// The bone fit `potr3d lift` applies (`potr3d_core::bones`), on each clip's own 2D;
     /// `None`: the lifter's own bone lengths. The baselines do not change.
     pub bone_fit: Option<BoneFit>,
+    /// `[drawn, shown]`: every camera drawn with a focal length of `drawn` x the image width,
+    /// and shown to the model as the same rays through `shown` x width (`InputBatch::zoomed`):
+    /// how the lift's lens clamp does on cameras outside the training range. `None`: the
+    /// protocol's cameras as they are.
+    pub lens: Option<[f32; 2]>,
 }
 
 pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: Protocol, opts: &EvalOptions) -> Result<EvalReport> {
-    let EvalOptions { clips: clips_n, seed, views, alone, bone_fit } = *opts;
+    let EvalOptions { clips: clips_n, seed, views, alone, bone_fit, lens } = *opts;
     let (t_max, n_max, threshold) = model.limits();
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
+    // The protocol's cameras (the baselines' training clips keep the default ones).
+    let cameras = match lens {
+        Some([drawn, _]) => AugmentConfig { focal_over_width: [drawn, drawn], ..base.clone() },
+        None => base.clone(),
+    };
+    let zoom = lens.map_or(1.0, |[drawn, shown]| shown / drawn);
     let clips = match protocol {
         Protocol::Val | Protocol::UnseenViews => {
             let motions = load_motions(data_dir, 2)?;
             let (_, val) = split_motions(motions, VAL_FRACTION);
-            let cfg = if protocol == Protocol::Val { base.clone() } else { unseen_views(&base) };
+            let cfg = if protocol == Protocol::Val { cameras } else { unseen_views(&cameras) };
             Generator::new(cfg, val, seed)?.clips(0, clips_n, 2)?
         }
-        Protocol::Holdout => holdout_clips(&base, data_dir, views, seed)?,
+        Protocol::Holdout => holdout_clips(&cameras, data_dir, views, seed)?,
     };
     let (mean_pose, linear, fitted_on) = fit_baselines(train_dir, &base, threshold, seed)?;
     let (mut all, mut occ) = (MetricSums::default(), MetricSums::default());
     let (mut flat_s, mut mean_s, mut lin_s) = (MetricSums::default(), MetricSums::default(), MetricSums::default());
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
-        let run = |b: &InputBatch| {
+        let run = |b: InputBatch| {
+            let b = &b.zoomed(zoom);
             let mut joints = model.run(b).map_err(|e| EvalError::context(format!("clip {}", c.index), e))?;
             if let Some(fit) = &bone_fit {
                 // Synthetic 2D is drawn on the rigs' joints: nothing to undo.
@@ -299,7 +314,7 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
         };
         // Predictions as [T, N, K, 3] (together) or one [T, 1, K, 3] per person (alone).
         let preds =
-            if alone { (0..c.persons).map(|n| run(&person_batch(c, n))).collect::<Result<Vec<_>>>()? } else { vec![run(&clip_batch(c))?] };
+            if alone { (0..c.persons).map(|n| run(person_batch(c, n))).collect::<Result<Vec<_>>>()? } else { vec![run(clip_batch(c))?] };
         for n in 0..c.persons {
             let (pred, slots, slot) = if alone { (&preds[n], 1, 0) } else { (&preds[0], c.n, n) };
             let at = |t: usize, k: usize| {
@@ -337,6 +352,7 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
         model: model.label(),
         alone,
         bone_fit: bone_fit.is_some(),
+        lens,
         clips: clips.len(),
         all: all.summary(),
         occluded: occ.summary(),
@@ -363,12 +379,13 @@ pub fn markdown(r: &EvalReport) -> String {
     };
     let b = &r.baselines;
     format!(
-        "protocol {} ({} clips), model {}{}{}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
+        "protocol {} ({} clips), model {}{}{}{}\n\n| rows | count | MPJPE abs (mm) | MPJPE rel (mm) | PA-MPJPE (mm) | MPJVE abs (mm) | MPJVE rel (mm) | PCK_abs@150 (%) | PCK_rel@150 (%) | bone err (mm) | shoulder width ratio | hip width ratio |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n{}\n{}\n{}\n{}\n\nBaselines: flat = every keypoint at the depth of a 0.46 m torso; mean pose and linear (ridge least squares on normalised 2D, fitted on {} training person-frames) stand at the model's root. Width ratios are predicted over true.\n",
         r.protocol,
         r.clips,
         r.model,
         if r.alone { ", each person lifted alone" } else { "" },
         if r.bone_fit { ", bone fit" } else { ", the lifter's own bone lengths" },
+        r.lens.map_or(String::new(), |[d, s]| format!(", cameras of {d} x width shown through {s} x")),
         row("model, all joints", &r.all),
         row("model, occluded joints", &r.occluded),
         row("baseline: flat skeleton", &b.flat),

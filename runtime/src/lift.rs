@@ -48,9 +48,12 @@ pub struct LiftOptions {
 /// outside the range the model was trained on ([`crate::ModelInfo::focal_over_width`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub enum LensUse {
-    /// As the same rays through the nearest focal length inside the range: the 2D scaled about
-    /// the principal point and the focal length alike. The 3D comes back in the same camera
-    /// frame, so nothing is undone afterwards (docs/collapse.md, "Eighth session").
+    /// As the same rays through the focal length in the middle of the range: the 2D scaled
+    /// about the principal point and the focal length alike. The 3D comes back in the same
+    /// camera frame, so nothing is undone afterwards (docs/collapse.md, "Eighth session"). The
+    /// middle, not the nearest end: on synthetic val clips drawn through a 1.54 x width lens
+    /// the model reads MPJPE rel 60.5 mm through 0.95 x against 62.0 through 1.3 x and 64.2
+    /// as given ("Ninth session"). A camera inside the range is shown as it is.
     #[default]
     TrainingRange,
     /// As given.
@@ -64,7 +67,11 @@ impl LensUse {
         match (self, range) {
             (LensUse::TrainingRange, Some([lo, hi])) if camera.fx > 0.0 && image.width > 0.0 => {
                 let r = camera.fx / image.width;
-                r.clamp(lo, hi) / r
+                if (lo..=hi).contains(&r) {
+                    1.0
+                } else {
+                    0.5 * (lo + hi) / r
+                }
             }
             _ => 1.0,
         }
@@ -113,7 +120,7 @@ pub enum BonePasses {
     /// The first pass's depths give the lengths; a second pass reads the person's 2D redrawn on
     /// the lifter's own proportions (the rigs' it was trained on, the 2D size kept), and its
     /// pose, placed at the first pass's root, is redrawn with the person's lengths. Twice the
-    /// network's time. On the real multi-view trials 1.7 to 3.5 mm of PA-MPJPE better than
+    /// network's time. On the real multi-view trials 3.0 to 11.2 mm of PA-MPJPE better than
     /// [`BonePasses::One`] (docs/collapse.md, "Ninth session").
     #[default]
     Two,
@@ -144,6 +151,9 @@ struct Unfitted {
     batch: InputBatch,
     joints: Vec<f32>,
 }
+
+/// A clip whose evidence has come in, with its fit planned (`None`: a clip the fit cannot read).
+type Released = (Unfitted, Option<ClipFit>);
 
 /// One timeline slot not yet final: its input frame (`None` in a gap of the frame numbers) and,
 /// per person id, the weighted sum of the joints of the clips run so far and the total weight.
@@ -427,7 +437,7 @@ impl<'m> LiftStream<'m> {
     /// The queued clips that the evidence, which now reaches timeline slot `seen` (exclusive;
     /// `usize::MAX` at the end of the input), covers `lookahead` frames past, each with its fit
     /// planned now.
-    fn release(&mut self, seen: usize) -> Vec<(Unfitted, Option<ClipFit>)> {
+    fn release(&mut self, seen: usize) -> Vec<Released> {
         let Some(fit) = self.bone_fit else { return vec![] };
         let thr = self.model.info.mask_threshold;
         let mut ready = Vec::new();
@@ -444,9 +454,8 @@ impl<'m> LiftStream<'m> {
 
     /// Fits the released clips (through a second pass first with [`BonePasses::Two`]) and adds
     /// them to their slots' sums, in order.
-    fn complete(&mut self, ready: Vec<(Unfitted, Option<ClipFit>)>) -> Result<(), RuntimeError> {
+    fn complete(&mut self, mut ready: Vec<Released>) -> Result<(), RuntimeError> {
         let thr = self.model.info.mask_threshold;
-        let mut ready = ready;
         if self.passes == BonePasses::Two {
             let second: Vec<InputBatch> = ready
                 .iter()
@@ -462,7 +471,7 @@ impl<'m> LiftStream<'m> {
             for ((u, _), out) in ready.iter_mut().zip(self.run_all(&second)) {
                 let mut out = out?;
                 // The root stays the first pass's: it read the person's 2D size as it is (the
-                // second pass's proportions move the depth, 12 points on the real child).
+                // second pass's proportions move the depth, 11 points on the real child).
                 for (first, pose) in u.joints.chunks_exact(k * 3).zip(out.chunks_exact_mut(k * 3)) {
                     let shift: [f32; 3] = std::array::from_fn(|c| first[c] - pose[c]);
                     pose.iter_mut().enumerate().for_each(|(i, v)| *v += shift[i % 3]);
