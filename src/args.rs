@@ -139,16 +139,17 @@ impl From<TooManyArg> for TooManyPersons {
     }
 }
 
-/// `potr3d eval --lens DRAWN,SHOWN`: two focal lengths over the image width, each positive and
-/// finite.
-pub fn parse_lens_pair(s: &str) -> Result<[f32; 2], String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format!("expected DRAWN,SHOWN, found {s:?}"))?;
+/// `potr3d eval --lens [DRAWN,]SHOWN`: one or two focal lengths over the image width, each
+/// positive and finite.
+pub fn parse_eval_lens(s: &str) -> Result<potr3d_eval::EvalLens, String> {
+    let bad = || format!("expected [DRAWN,]SHOWN, positive focal lengths over the image width, found {s:?}");
+    let v: Vec<f32> = s.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| bad())?;
+    if !v.iter().all(|x| x.is_finite() && *x > 0.0) {
+        return Err(bad());
+    }
     match v[..] {
-        [d, s] if d.is_finite() && s.is_finite() && d > 0.0 && s > 0.0 => Ok([d, s]),
-        _ => Err(format!("expected two positive focal lengths over the width, DRAWN,SHOWN, found {s:?}")),
+        [shown] => Ok(potr3d_eval::EvalLens { drawn: None, shown }),
+        [drawn, shown] => Ok(potr3d_eval::EvalLens { drawn: Some(drawn), shown }),
+        _ => Err(bad()),
     }
 }

@@ -101,11 +101,11 @@ enum Command {
         /// the synthetic 2D is on the rigs' joints, where `potr3d lift` does not fit either.
         #[arg(long)]
         bone_fit: bool,
-        /// DRAWN,SHOWN: every camera drawn with a focal length of DRAWN x the image width and
-        /// shown to the model as the same rays through SHOWN x (what `potr3d lift --lens` does
-        /// for a camera outside the training range).
-        #[arg(long, value_parser = args::parse_lens_pair)]
-        lens: Option<[f32; 2]>,
+        /// [DRAWN,]SHOWN: every camera (drawn with a focal length of DRAWN x the image width,
+        /// else as the protocol draws it) shown to the model as the same rays through SHOWN x
+        /// (what `potr3d lift --lens` does for a camera outside the training range).
+        #[arg(long, value_parser = args::parse_eval_lens)]
+        lens: Option<potr3d_eval::EvalLens>,
         /// Also write the metrics as JSON.
         #[arg(long)]
         out: Option<PathBuf>,

@@ -332,6 +332,23 @@ fn lift_bone_lookahead_past_the_evidence() {
 }
 
 #[test]
+fn eval_lens_must_be_positive_focal_lengths() {
+    // Refused by the argument parser (exit code 2), naming the value.
+    for bad in ["0,1", "1,2,3", "x", "-1", "inf"] {
+        fails(
+            &potr3d(&["eval", &format!("--lens={bad}")]),
+            2,
+            &format!("expected [DRAWN,]SHOWN, positive focal lengths over the image width, found {bad:?}"),
+        );
+    }
+    // Control: a valid lens passes the parser, which then asks for what is missing.
+    for good in ["0.95", "1.54,0.95"] {
+        let err = fails(&potr3d(&["eval", "--lens", good]), 2, "required");
+        assert!(!err.contains("invalid value"), "{good}: {err}");
+    }
+}
+
+#[test]
 fn coco_no_person_detections() {
     let mut v: serde_json::Value = serde_json::from_slice(&coco_sample()).unwrap();
     for d in v.as_array_mut().unwrap() {

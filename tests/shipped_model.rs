@@ -211,7 +211,7 @@ fn target_the_shipped_model_beats_the_linear_lifter_with_true_widths() {
     check_bar(TARGET, "target");
 }
 
-/// `potr3d eval --lens DRAWN,SHOWN` with `--clips 16`: the JSON report.
+/// `potr3d eval --lens [DRAWN,]SHOWN` with `--clips 16`: the JSON report.
 fn eval_lens(model: &Path, data: &Path, lens: &str, out: &Path) -> serde_json::Value {
     let train = data.join("train");
     let args = ["eval", "--model", model.to_str().unwrap(), "--data", train.to_str().unwrap(), "--protocol", "val"];
@@ -233,7 +233,7 @@ fn eval_shows_the_same_cameras_through_another_lens() {
     let given = eval_lens(&model, &data, "1.54,1.54", &dir.join("given.json"));
     let zoomed = eval_lens(&model, &data, "1.54,0.95", &dir.join("zoomed.json"));
     assert_eq!(given["baselines"]["flat"], zoomed["baselines"]["flat"], "the clips changed with the lens shown");
-    assert_eq!(given["lens"], serde_json::json!([1.54, 1.54]));
+    assert_eq!(given["lens"], serde_json::json!({"drawn": 1.54, "shown": 1.54}));
     // Negative controls: the model's figures move with the lens shown, and the flat skeleton
     // with the lens drawn.
     assert_ne!(given["all"], zoomed["all"], "the lens shown changed nothing");

@@ -4,7 +4,7 @@
 pub mod baselines;
 pub mod protocols;
 
-pub use protocols::{evaluate, markdown, EvalModel, EvalOptions, EvalReport, Protocol};
+pub use protocols::{evaluate, markdown, EvalLens, EvalModel, EvalOptions, EvalReport, Protocol};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {

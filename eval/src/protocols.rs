@@ -188,9 +188,9 @@ pub struct EvalReport {
     pub alone: bool,
     /// The bone fit applied to the model's output (`EvalOptions::bone_fit`).
     pub bone_fit: bool,
-    /// `[drawn, shown]` focal lengths over the image width (`EvalOptions::lens`).
+    /// The cameras' and the shown focal lengths over the image width (`EvalOptions::lens`).
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lens: Option<[f32; 2]>,
+    pub lens: Option<EvalLens>,
     pub clips: usize,
     pub all: Metrics,
     pub occluded: Metrics,
@@ -271,11 +271,20 @@ pub struct EvalOptions {
     /// The bone fit `potr3d lift` applies (`potr3d_core::bones`), on each clip's own 2D;
     /// `None`: the lifter's own bone lengths. The baselines do not change.
     pub bone_fit: Option<BoneFit>,
-    /// `[drawn, shown]`: every camera drawn with a focal length of `drawn` x the image width,
-    /// and shown to the model as the same rays through `shown` x width (`InputBatch::zoomed`):
-    /// how the lift's lens clamp does on cameras outside the training range. `None`: the
-    /// protocol's cameras as they are.
-    pub lens: Option<[f32; 2]>,
+    /// Every camera shown to the model as the same rays through another focal length
+    /// (`InputBatch::zoomed`): how the lift's lens step does. `None`: the protocol's cameras
+    /// as they are.
+    pub lens: Option<EvalLens>,
+}
+
+/// The lens `potr3d eval --lens [DRAWN,]SHOWN` evaluates through, as focal lengths over the image
+/// width.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EvalLens {
+    /// Every camera drawn with this focal length; `None`: the protocol's own draw.
+    pub drawn: Option<f32>,
+    /// What each camera is shown to the model through.
+    pub shown: f32,
 }
 
 pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: Protocol, opts: &EvalOptions) -> Result<EvalReport> {
@@ -284,11 +293,12 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
     let base = AugmentConfig { frames: t_max, persons_max: n_max, ..AugmentConfig::default() };
     let seed = PROTOCOL_SEED.wrapping_add(seed);
     // The protocol's cameras (the baselines' training clips keep the default ones).
-    let cameras = match lens {
-        Some([drawn, _]) => AugmentConfig { focal_over_width: [drawn, drawn], ..base.clone() },
+    let cameras = match lens.and_then(|l| l.drawn) {
+        Some(drawn) => AugmentConfig { focal_over_width: [drawn, drawn], ..base.clone() },
         None => base.clone(),
     };
-    let zoom = lens.map_or(1.0, |[drawn, shown]| shown / drawn);
+    // Each clip's zoom from its own camera: `shown` over its focal length over the width.
+    let zoom = |b: &InputBatch| lens.map_or(1.0, |l| l.shown / (b.intrinsics[0] / b.image_size[0]));
     let clips = match protocol {
         Protocol::Val | Protocol::UnseenViews => {
             let motions = load_motions(data_dir, 2)?;
@@ -304,7 +314,8 @@ pub fn evaluate(model: &EvalModel, data_dir: &Path, train_dir: &Path, protocol: 
     let bar = indicatif::ProgressBar::new(clips.len() as u64);
     for c in &clips {
         let run = |b: InputBatch| {
-            let b = &b.zoomed(zoom);
+            let s = zoom(&b);
+            let b = &b.zoomed(s);
             let mut joints = model.run(b).map_err(|e| EvalError::context(format!("clip {}", c.index), e))?;
             if let Some(fit) = &bone_fit {
                 // Synthetic 2D is drawn on the rigs' joints: nothing to undo.
@@ -385,7 +396,10 @@ pub fn markdown(r: &EvalReport) -> String {
         r.model,
         if r.alone { ", each person lifted alone" } else { "" },
         if r.bone_fit { ", bone fit" } else { ", the lifter's own bone lengths" },
-        r.lens.map_or(String::new(), |[d, s]| format!(", cameras of {d} x width shown through {s} x")),
+        r.lens.map_or(String::new(), |l| match l.drawn {
+            Some(d) => format!(", cameras of {d} x width shown through {} x", l.shown),
+            None => format!(", every camera shown through {} x width", l.shown),
+        }),
         row("model, all joints", &r.all),
         row("model, occluded joints", &r.occluded),
         row("baseline: flat skeleton", &b.flat),
