@@ -130,16 +130,8 @@ pub fn lengths<'a>(
             if seen.len() < fit.min_frames {
                 return None;
             }
-            let mut drawn: Vec<f32> = bones
-                .iter()
-                .flat_map(|&b| {
-                    let p = parents[b] as usize;
-                    lifted.iter().map(move |pose| norm(sub(pose[b], pose[p])))
-                })
-                .filter(|l| l.is_finite() && *l > 0.0)
-                .collect();
             let from_2d = percentile(&mut seen, fit.percentile)?;
-            Some(from_2d.max(fit.floor * percentile(&mut drawn, 0.5)?))
+            Some(from_2d.max(fit.floor * drawn_median(lifted, parents, &bones)?))
         })
         .collect()
 }
@@ -201,11 +193,14 @@ fn geometric_mean(v: impl Iterator<Item = f32>) -> f32 {
     }
 }
 
-/// The median over `lifted` of joint `j`'s bone length (to its parent); `None` for the root or
-/// no bone drawn.
-fn lifted_median(lifted: &[Vec<[f32; 3]>], parents: &[i32], j: usize) -> Option<f32> {
-    let p = usize::try_from(parents[j]).ok()?;
-    let mut drawn: Vec<f32> = lifted.iter().map(|pose| norm(sub(pose[j], pose[p]))).filter(|l| l.is_finite() && *l > 0.0).collect();
+/// The median length, over the poses `lifted` and the bones (by child joint) `bones` pooled,
+/// that the lifter drew; `None` for the root or no bone drawn.
+fn drawn_median(lifted: &[Vec<[f32; 3]>], parents: &[i32], bones: &[usize]) -> Option<f32> {
+    let mut drawn = Vec::with_capacity(lifted.len() * bones.len());
+    for &b in bones {
+        let p = usize::try_from(parents[b]).ok()?;
+        drawn.extend(lifted.iter().map(|pose| norm(sub(pose[b], pose[p]))).filter(|l| l.is_finite() && *l > 0.0));
+    }
     percentile(&mut drawn, 0.5)
 }
 
@@ -310,7 +305,7 @@ impl BoneEvidence {
                 let lengths = lengths(e.2.iter().map(|v| &v[..k]), &poses, parents, BODY15.mirror_pairs, fit);
                 let read = self::lengths(e.2.iter().map(|v| &v[k..]), &poses, parents, BODY15.mirror_pairs, fit);
                 let mut input_scale: Vec<f32> = (0..k)
-                    .map(|j| match (read[j], lifted_median(&poses, parents, j)) {
+                    .map(|j| match (read[j], drawn_median(&poses, parents, &[j])) {
                         (Some(r), Some(m)) if r > 0.0 => m / r,
                         _ => 1.0,
                     })
@@ -352,6 +347,35 @@ impl ClipFit {
                 }
             }
         }
+    }
+
+    /// What a second pass reads: `batch` with its 2D given the lifter's proportions
+    /// ([`ClipFit::rescale_input`]).
+    pub fn second_pass_input(&self, batch: &InputBatch, threshold: f32) -> InputBatch {
+        let mut second = batch.clone();
+        self.rescale_input(&mut second, threshold);
+        second
+    }
+
+    /// The fitted output of a clip whose input is `batch` and whose first pass gave `first`:
+    /// the second pass's pose (`second`, if one ran) moved onto the first pass's roots, which
+    /// read the person's 2D size as it is (the second pass's proportions move the depth, 11
+    /// points on the real child, docs/collapse.md "Ninth session"); then redrawn with the
+    /// person's lengths ([`ClipFit::redraw_output`]).
+    pub fn fitted(&self, batch: &InputBatch, first: Vec<f32>, second: Option<Vec<f32>>, threshold: f32) -> Vec<f32> {
+        let k = batch.k;
+        let mut joints = match second {
+            Some(mut pose) => {
+                for (f, p) in first.chunks_exact(k * 3).zip(pose.chunks_exact_mut(k * 3)) {
+                    let shift: [f32; 3] = std::array::from_fn(|c| f[c] - p[c]);
+                    p.iter_mut().enumerate().for_each(|(i, v)| *v += shift[i % 3]);
+                }
+                pose
+            }
+            None => first,
+        };
+        self.redraw_output(batch, &mut joints, threshold);
+        joints
     }
 
     /// An output `joints` (`[1, T, N, K, 3]`) for input `batch`: each person's frames (a

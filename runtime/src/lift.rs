@@ -454,36 +454,23 @@ impl<'m> LiftStream<'m> {
 
     /// Fits the released clips (through a second pass first with [`BonePasses::Two`]) and adds
     /// them to their slots' sums, in order.
-    fn complete(&mut self, mut ready: Vec<Released>) -> Result<(), RuntimeError> {
+    fn complete(&mut self, ready: Vec<Released>) -> Result<(), RuntimeError> {
         let thr = self.model.info.mask_threshold;
-        if self.passes == BonePasses::Two {
-            let second: Vec<InputBatch> = ready
-                .iter()
-                .map(|(u, plan)| {
-                    let mut b = u.batch.clone();
-                    if let Some(plan) = plan {
-                        plan.rescale_input(&mut b, thr);
-                    }
-                    b
-                })
-                .collect();
-            let k = self.model.info.joints.len();
-            for ((u, _), out) in ready.iter_mut().zip(self.run_all(&second)) {
-                let mut out = out?;
-                // The root stays the first pass's: it read the person's 2D size as it is (the
-                // second pass's proportions move the depth, 11 points on the real child).
-                for (first, pose) in u.joints.chunks_exact(k * 3).zip(out.chunks_exact_mut(k * 3)) {
-                    let shift: [f32; 3] = std::array::from_fn(|c| first[c] - pose[c]);
-                    pose.iter_mut().enumerate().for_each(|(i, v)| *v += shift[i % 3]);
+        // The second passes, of the clips the fit can read, run together.
+        let second: Vec<InputBatch> = match self.passes {
+            BonePasses::Two => ready.iter().filter_map(|(u, plan)| Some(plan.as_ref()?.second_pass_input(&u.batch, thr))).collect(),
+            BonePasses::One => vec![],
+        };
+        let mut second = self.run_all(&second).into_iter();
+        for (u, plan) in ready {
+            let joints = match plan {
+                Some(plan) => {
+                    let again = if self.passes == BonePasses::Two { Some(second.next().expect("one per plan")?) } else { None };
+                    plan.fitted(&u.batch, u.joints, again, thr)
                 }
-                u.joints = out;
-            }
-        }
-        for (mut u, plan) in ready {
-            if let Some(plan) = plan {
-                plan.redraw_output(&u.batch, &mut u.joints, thr);
-            }
-            self.accumulate(u.window, &u.clip, &u.joints);
+                None => u.joints,
+            };
+            self.accumulate(u.window, &u.clip, &joints);
         }
         Ok(())
     }
