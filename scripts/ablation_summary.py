@@ -13,6 +13,10 @@ AUGMENTS = [("aug-pt", "PT"), ("aug-pt-pr", "PT + PR"), ("aug-pt-pr-gpt", "PT + 
 # New data-engine parts, each against the control (the full model, seeds 1 and 2).
 DATA = [("full", "control (the shipped recipe)"), ("full-seed2", "control, seed 2"), ("trunk-bend", "+ trunk bending (p 0.3, -20 to 90 degrees)"),
         ("bone-scale", "+ bone scaling (each bone pair x U[0.9, 1.1])")]
+# Capacity (tenth session): the shipped model grown in place by scripts/grow_model.py (the same
+# function at step 0), against the same controls.
+CAPACITY = [("full", "control (D 64, L 3, MLP ratio 2)"), ("full-seed2", "control, seed 2"), ("deeper-l4", "+ a fourth layer (L 4)"),
+            ("wider-mlp4", "+ MLP ratio 4")]
 # The first study's eval files predate some columns; those print as "-".
 COLUMNS = [("mpjpe_abs_mm", "MPJPE abs"), ("mpjpe_rel_mm", "MPJPE rel"), ("pa_mpjpe_mm", "PA-MPJPE"), ("mpjve_abs_mm", "MPJVE abs"), ("mpjve_rel_mm", "MPJVE rel"),
            ("pck_abs", "PCK_abs %"), ("pck_rel", "PCK_rel %"), ("shoulder_ratio", "shoulder ratio"), ("hip_ratio", "hip ratio"), ("root_depth_bias_pct", "depth bias %")]
@@ -54,7 +58,7 @@ def main():
     if study not in PROTOCOLS:
         sys.exit(f"error: unknown study {study!r} (one of {', '.join(PROTOCOLS)})")
     results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "experiments", study, "results")
-    groups = [("Blocks", BLOCKS), ("Augmentations", AUGMENTS)] + ([("Data engine", DATA)] if study == "ablations-ft" else [])
+    groups = [("Blocks", BLOCKS), ("Augmentations", AUGMENTS)] + ([("Data engine", DATA), ("Capacity", CAPACITY)] if study == "ablations-ft" else [])
     for title, rows in groups:
         for protocol in PROTOCOLS[study]:
             for subset in ["all", "occluded"]:

@@ -5,7 +5,8 @@
 # holdout.
 #   STUDY=ablations-ft  (default) fine-tunes of the shipped h10 (runs/h10-limb-mix/best.safetensors),
 #                       one change each; the weights without IPST or SJTT are made by
-#                       scripts/drop_block.py.
+#                       scripts/drop_block.py, the grown ones (deeper-l4, wider-mlp4) by
+#                       scripts/grow_model.py.
 #   STUDY=ablations     from scratch, D 32, L 2: the first study, of the collapsed models (its
 #                       configs predate person_norm's default, so a rerun trains another model).
 # Configs: experiments/$STUDY/<variant>.train.json; runs: runs/$STUDY/<variant>/; eval tables:
@@ -35,6 +36,11 @@ if [ "$STUDY" = ablations-ft ]; then
     w=runs/ablations-ft/h10-no-$block.safetensors
     [ -f "$w" ] || python3 scripts/drop_block.py runs/h10-limb-mix/best.safetensors "$block" "$w"
   done
+  # The capacity rows: h10 grown in place (scripts/grow_model.py), the same function at step 0.
+  w=runs/ablations-ft/h10-l4.safetensors
+  [ -f "$w" ] || python3 scripts/grow_model.py runs/h10-limb-mix/best.safetensors "$w" --layers 4 --seed 1
+  w=runs/ablations-ft/h10-mlp4.safetensors
+  [ -f "$w" ] || python3 scripts/grow_model.py runs/h10-limb-mix/best.safetensors "$w" --mlp-ratio 4 --seed 1
 fi
 for v in "${variants[@]}"; do
   run=runs/$STUDY/$v

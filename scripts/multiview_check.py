@@ -23,7 +23,13 @@ reference triangulated from the other views of the same detections.
    can still be put in its coordinates. Each COCO-17 point of BODY_25B is triangulated by
    confidence-weighted DLT of undistorted points from the reference views where its score is >=
    0.3 (at least 2; a view more than 15 px off is dropped while more than 2 remain). The median
-   reprojection error per camera (px, raw image) is the calibration's sanity check.
+   reprojection error per camera (px, raw image) is the calibration's sanity check. A frame
+   whose reference has a bone (limbs, shoulder and hip width) more than 1.5 times longer or
+   shorter than that bone's median over the track is a failed triangulation (a 3D bone keeps
+   its length; one such frame put a forearm at 1.46 m, with a 2-view point: Pose2Sim would leave
+   a point over 15 px out even then, which leaves this check 5 frames of 96) and is not scored;
+   the frames left out are listed, and a control checks that a frame with one wrist moved 0.5 m
+   is caught. Those frames are still lifted (the inputs keep them), only not scored.
 3. Lifting. Each camera in turn is the monocular input of `potr3d lift CAMDIR --format
    openpose-body25b --camera fx,fy,cx,cy --image-size WxH --out ... --tracks-out ...`, in three
    variants: `as detected` (the folder as it is: potr3d's own tracker picks the persons),
@@ -61,6 +67,7 @@ import numpy as np
 SCORE_MIN = 0.3          # likelihood_threshold_triangulation of the demo's Config.toml; also the model's mask threshold
 ASSOC_MAX_PX = 20.0      # reproj_error_threshold_association of the demo's Config.toml
 POINT_MAX_PX = 15.0      # reproj_error_threshold_triangulation of the demo's Config.toml
+REF_BONE_RATIO_MAX = 1.5 # a reference bone this many times longer (or shorter) than its median: a failed triangulation
 EPIPOLAR_RATIO = 1.5     # a camera this much less consistent than the pairs without it is left out of the reference
 MATCH_MAX_PX = 40.0      # a 2D person is the participant when this close to the reference's reprojection
 ZOOM_FOCAL_OVER_W = 1.2  # the focal length (x image width) the zoomed-out variant emulates
@@ -224,6 +231,26 @@ def triangulate_person(cams, obs):
                 used[j, c], err[j, c] = True, e[c]
             break
     return X, used, err
+
+
+# The reference's bones, in the compared joints (CMP order), whose lengths it reports and checks.
+REF_BONES = {"shoulder width": (7, 10), "hip width": (1, 4), "r thigh": (1, 2), "r shin": (2, 3), "l thigh": (4, 5), "l shin": (5, 6),
+             "l upper arm": (7, 8), "l forearm": (8, 9), "r upper arm": (10, 11), "r forearm": (11, 12)}
+
+
+def implausible_frames(R13s, frames, bones=REF_BONES):
+    """{frame: (ratio, bone)} for the frames whose reference has a bone more than
+    REF_BONE_RATIO_MAX times longer or shorter than that bone's median over `frames`."""
+    out = {}
+    if not frames:
+        return out
+    for name, (i, j) in bones.items():
+        L = np.array([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in frames])
+        ratio = np.exp(np.abs(np.log(np.maximum(L, 1e-9) / np.median(L))))
+        for f, r in zip(frames, ratio):
+            if r > REF_BONE_RATIO_MAX and r > out.get(f, (0.0, ""))[0]:
+                out[f] = (float(r), name)
+    return out
 
 
 def usable(p):
@@ -697,10 +724,21 @@ def main():
 
     R13s = {f: ref13(X) for f, X in ref.items()}
     complete = [f for f in sorted(R13s) if np.isfinite(R13s[f]).all()]
-    bones = {"shoulder width": (7, 10), "hip width": (1, 4), "r thigh": (1, 2), "r shin": (2, 3), "l thigh": (4, 5), "l shin": (5, 6),
-             "l upper arm": (7, 8), "l forearm": (8, 9), "r upper arm": (10, 11), "r forearm": (11, 12)}
-    lengths = {k: float(np.median([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in complete])) for k, (i, j) in bones.items()}
-    lengths["torso"] = float(np.median([np.linalg.norm(0.5 * (R13s[f][7] + R13s[f][10]) - R13s[f][0]) for f in complete]))
+    bones = REF_BONES
+    implausible = implausible_frames(R13s, complete, bones)
+    # The control: the same reference with one frame's left wrist moved 0.5 m out along its
+    # forearm must be caught.
+    probe = complete[len(complete) // 2] if complete else None
+    caught = None
+    if probe is not None:
+        X = R13s[probe].copy()
+        X[9] += 0.5 * (X[9] - X[8]) / np.linalg.norm(X[9] - X[8])
+        caught = probe in implausible_frames({**R13s, probe: X}, complete, bones)
+    # Every complete frame is still lifted (the participant's input keeps its frames, so the
+    # lift does not change); the implausible ones are not scored.
+    scored = [f for f in complete if f not in implausible]
+    lengths = {k: float(np.median([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in scored])) for k, (i, j) in bones.items()}
+    lengths["torso"] = float(np.median([np.linalg.norm(0.5 * (R13s[f][7] + R13s[f][10]) - R13s[f][0]) for f in scored]))
 
     who = "" if a.participant is None else f", participant {a.participant} ({len(chosen_all)} frames)"
     md = [f"### Multi-view check: {a.model} on {a.data}{who} (distortion read as `{a.distortion}`)", "",
@@ -730,10 +768,15 @@ def main():
                         "reproj_median_px_all_views": float(np.median(e4)), "points_all_views": len(e4),
                         "reproj_median_px_reference_used": float(np.median(er)) if len(er) else None, "points_reference_used": len(er),
                         "reproj_median_px": float(np.median(e)), "reproj_p90_px": float(np.percentile(e, 90)), "points": len(e)})
-    md += ["", f"Frames: {len(frames)}; triangulated: {len(ref)}; with all 13 compared joints: {len(complete)}. Reference median "
+    md += ["", f"Frames: {len(frames)}; triangulated: {len(ref)}; with all 13 compared joints: {len(complete)}, of which scored (plausible bones): {len(scored)}. "
+           f"Left out as failed triangulations (a bone over {REF_BONE_RATIO_MAX} times longer or shorter than its median): "
+           + (", ".join(f"frame {f} ({r:.2f} x, {b})" for f, (r, b) in sorted(implausible.items())) or "none")
+           + f"; control, must be caught: a frame with its left wrist moved 0.5 m: {'caught' if caught else 'NOT CAUGHT'}. Reference median "
            "lengths (m): " + ", ".join(f"{k} {v:.3f}" for k, v in lengths.items()) + ".", ""]
     results = {"model": a.model, "data": a.data, "participant": a.participant, "distortion": a.distortion, "frames": len(frames), "frames_triangulated": len(ref),
-               "frames_complete": len(complete), "reference_cameras": [names[c] for c in sorted(views)], "refined_cameras": refined,
+               "frames_complete": len(complete), "frames_scored": len(scored),
+               "frames_implausible": {str(f): {"ratio": r, "bone": b} for f, (r, b) in sorted(implausible.items())},
+               "control_moved_wrist_caught": caught, "reference_cameras": [names[c] for c in sorted(views)], "refined_cameras": refined,
                "epipolar_median_px": {names[r]: {names[c]: (None if r == c else float(E[r, c])) for c in range(nc)} for r in range(nc)},
                "reference_lengths_m": lengths, "cameras": cam_out, "variants": {}, "commands": []}
 
@@ -764,7 +807,7 @@ def main():
         undistort = max(moved) > UNDISTORT_MIN_PX
         refc = {f: R13s[f] @ cam["R"].T + cam["t"] for f in complete}
         keep = {f: participant_in(cam, [(i, p[LIMBS]) for i, p in enumerate(dets[c].get(f, []))], ref[f], True) for f in ref}
-        controls = reference_controls(cam, refc, complete, pair_refs)
+        controls = reference_controls(cam, refc, scored, pair_refs)
         for title, v in variants:
             if v == "as_detected":
                 folder = os.path.join(a.out, "inputs", v, names[c]) if undistort else cam_dirs[c]
@@ -793,9 +836,9 @@ def main():
             if v == "rig2d":
                 rig_world = {f: rig[f][0] for f in fr}
                 rig_cam = {f: rig[f][1] @ cam["R"].T + cam["t"] for f in fr}
-                rows, track_ids = score_camera(pred, trk, seen_by, rig_world, rig_cam, fr, not undistort)
+                rows, track_ids = score_camera(pred, trk, seen_by, rig_world, rig_cam, [f for f in fr if f not in implausible], not undistort)
             else:
-                rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, fr, not undistort)
+                rows, track_ids = score_camera(pred, trk, seen_by, ref, refc, [f for f in fr if f not in implausible], not undistort)
             if v == "ids":
                 rows.update(controls)
             if v == "ids_own":

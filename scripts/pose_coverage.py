@@ -45,14 +45,16 @@ def nearest(queries, D, chunk=4000):
 
 def reference_frames(data):
     """{frame: (13, 3)} the multi-view reference of a single-person trial, in the compared
-    joints, frames with every joint triangulated."""
+    joints, frames with every joint triangulated and plausible bones (as the check scores)."""
     cams = mv.read_qca(os.path.join(data, "Calib.qca.txt"), "pose2sim")
     dets = [mv.read_openpose(d)[0] for d in sorted(glob.glob(os.path.join(data, "cam*_json")))]
     frames = sorted(set().union(*[d.keys() for d in dets]))
     chosen_all = mv.associate(cams, dets, frames, set(range(len(cams))))
     views = set(range(len(cams))) - set(mv.inconsistent_cams(mv.epipolar_matrix(cams, dets, chosen_all)))
     ref, _ = mv.triangulate(cams, dets, mv.associate(cams, dets, frames, views), views)
-    return {f: T for f, T in ((f, mv.ref13(X)) for f, X in sorted(ref.items())) if np.isfinite(T).all()}
+    R = {f: T for f, T in ((f, mv.ref13(X)) for f, X in sorted(ref.items())) if np.isfinite(T).all()}
+    bad = mv.implausible_frames(R, sorted(R))
+    return {f: T for f, T in R.items() if f not in bad}
 
 
 def reference_poses(data):
