@@ -65,7 +65,7 @@ def main():
             sys.exit(f"error: --mlp-ratio {a.mlp_ratio} gives {new_hidden} hidden units, fewer than the {hidden} there are")
         extra = new_hidden - hidden
         for k in [k for k in tensors if k.endswith(".mlp.fc1.weight")]:
-            w, shape = unpack(tensors[k])  # [hidden, D], rows are hidden units
+            w, _ = unpack(tensors[k])  # [hidden, D], rows are hidden units
             tensors[k] = tensor([new_hidden, d], w + randn(extra * d))
             b, _ = unpack(tensors[k.replace(".weight", ".bias")])
             tensors[k.replace(".weight", ".bias")] = tensor([new_hidden], b + [0.0] * extra)

@@ -724,8 +724,7 @@ def main():
 
     R13s = {f: ref13(X) for f, X in ref.items()}
     complete = [f for f in sorted(R13s) if np.isfinite(R13s[f]).all()]
-    bones = REF_BONES
-    implausible = implausible_frames(R13s, complete, bones)
+    implausible = implausible_frames(R13s, complete)
     # The control: the same reference with one frame's left wrist moved 0.5 m out along its
     # forearm must be caught.
     probe = complete[len(complete) // 2] if complete else None
@@ -733,11 +732,11 @@ def main():
     if probe is not None:
         X = R13s[probe].copy()
         X[9] += 0.5 * (X[9] - X[8]) / np.linalg.norm(X[9] - X[8])
-        caught = probe in implausible_frames({**R13s, probe: X}, complete, bones)
+        caught = probe in implausible_frames({**R13s, probe: X}, complete)
     # Every complete frame is still lifted (the participant's input keeps its frames, so the
     # lift does not change); the implausible ones are not scored.
     scored = [f for f in complete if f not in implausible]
-    lengths = {k: float(np.median([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in scored])) for k, (i, j) in bones.items()}
+    lengths = {k: float(np.median([np.linalg.norm(R13s[f][i] - R13s[f][j]) for f in scored])) for k, (i, j) in REF_BONES.items()}
     lengths["torso"] = float(np.median([np.linalg.norm(0.5 * (R13s[f][7] + R13s[f][10]) - R13s[f][0]) for f in scored]))
 
     who = "" if a.participant is None else f", participant {a.participant} ({len(chosen_all)} frames)"
